@@ -1,0 +1,3 @@
+from bdtrack.cli.main import main
+
+raise SystemExit(main())

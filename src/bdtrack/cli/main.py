@@ -1,0 +1,53 @@
+"""Entry point of ``bdtrack`` and ``python -m bdtrack``.
+
+Each subcommand lives in its own module under :mod:`bdtrack.cli` with ``add_parser(subparsers)``, which
+registers the parser and sets ``func`` to a ``run(args) -> int``. Modules import heavy libraries inside
+``run`` so that ``bdtrack --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+import bdtrack
+
+# (module, one per subcommand family) in the order ``--help`` lists them.
+_COMMAND_MODULES = [
+    "bdtrack.cli.track",
+    "bdtrack.cli.profile",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bdtrack", description="BDTrack: real-time UAV single-object tracking.")
+    parser.add_argument("--version", action="version", version=f"bdtrack {bdtrack.__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        importlib.import_module(name).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, RuntimeError) as err:
+        # Library errors carry the value and its source; print them without a traceback.
+        if args.verbose >= 2:
+            raise
+        print(f"bdtrack {args.command}: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,330 @@
+"""Typed, frozen configuration objects and the machinery to load them.
+
+Every config is a frozen dataclass. ``from_dict`` rejects unknown keys (naming them and where they came
+from), ``apply_overrides`` takes dotted ``key=value`` strings from the command line, and ``to_dict``
+gives back plain data for YAML/JSON dumps. The model and tracker configs live here because every part
+of the package uses them; the training configs extend the same machinery in ``bdtrack.training.config``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config value or key is wrong; the message names it and its source."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """The BDTrack network (METHOD.md §1, §2, §4). Defaults are BDTrack-DeiT.
+
+    Attributes:
+        name: Preset name, for reports.
+        backbone: ``deit_tiny`` or ``vit_tiny`` (same shape; they differ in pretrained weights).
+        embed_dim: Token width d.
+        depth: Number of Transformer blocks L.
+        num_heads: Attention heads.
+        mlp_ratio: MLP hidden width over d.
+        patch_size: Side of the shared patch embedding.
+        qkv_bias: Bias on the qkv projection.
+        ln_eps: LayerNorm epsilon.
+        template_size: Template crop side in pixels (128 → 64 tokens).
+        search_size: Search crop side in pixels (256 → 256 tokens).
+        pos_embed_init: ``zero`` (AVTrack/Aba-ViTrack) or ``interpolate`` (OSTrack: bicubic resample of
+            the pretrained 14×14 grid when ImageNet weights are loaded).
+        attention: ``sdpa`` (standard) or ``avtrack_quirk`` (the non-fused timm-0.9 path that AVTrack's
+            released weights were trained with: ``attn + 0.1·attn²`` after the softmax).
+        drop_path: Stochastic depth rate (AVTrack effectively trains with 0).
+        deem: Build the dynamic early exit modules. Off = the full-depth baseline.
+        n_enf: Blocks that always run before the first exit gate.
+        exit_eps: ε of the exit rule q ≥ 1 − ε.
+        exit_lambda: λ scaling each exit score in the cumulative sum.
+        head_channels: Width of the first conv of each head tower.
+    """
+
+    name: str = "bdtrack_deit_tiny"
+    backbone: str = "deit_tiny"
+    embed_dim: int = 192
+    depth: int = 12
+    num_heads: int = 3
+    mlp_ratio: float = 4.0
+    patch_size: int = 16
+    qkv_bias: bool = True
+    ln_eps: float = 1e-6
+    template_size: int = 128
+    search_size: int = 256
+    pos_embed_init: str = "zero"
+    attention: str = "sdpa"
+    drop_path: float = 0.0
+    deem: bool = True
+    n_enf: int = 7
+    exit_eps: float = 0.05
+    exit_lambda: float = 1.0
+    head_channels: int = 256
+
+    def __post_init__(self) -> None:
+        _check_choice("model.backbone", self.backbone, ("deit_tiny", "vit_tiny", "custom"))
+        _check_choice("model.pos_embed_init", self.pos_embed_init, ("zero", "interpolate"))
+        _check_choice("model.attention", self.attention, ("sdpa", "avtrack_quirk"))
+        for key in ("template_size", "search_size"):
+            size = getattr(self, key)
+            if size <= 0 or size % self.patch_size:
+                raise ConfigError(f"model.{key}={size} must be a positive multiple of patch_size={self.patch_size}")
+        if self.embed_dim % self.num_heads:
+            raise ConfigError(f"model.embed_dim={self.embed_dim} is not divisible by num_heads={self.num_heads}")
+        if not 0 <= self.n_enf <= self.depth:
+            raise ConfigError(f"model.n_enf={self.n_enf} must lie in [0, depth={self.depth}]")
+        if self.exit_lambda <= 0:
+            raise ConfigError(f"model.exit_lambda={self.exit_lambda} must be positive")
+
+    @property
+    def num_template_tokens(self) -> int:
+        return (self.template_size // self.patch_size) ** 2
+
+    @property
+    def num_search_tokens(self) -> int:
+        return (self.search_size // self.patch_size) ** 2
+
+    @property
+    def num_tokens(self) -> int:
+        return self.num_template_tokens + self.num_search_tokens
+
+    @property
+    def feat_size(self) -> int:
+        """Side of the search feature map the head sees (16 for 256/16)."""
+        return self.search_size // self.patch_size
+
+    @property
+    def exit_threshold(self) -> float:
+        return 1.0 - self.exit_eps
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackConfig:
+    """Inference settings of the tracker (METHOD.md §6).
+
+    Attributes:
+        template_factor: Template crop side over sqrt(w·h).
+        search_factor: Search crop side over sqrt(w·h).
+        crop_mode: ``ostrack`` (integer crop: side ceil(sqrt(wh)·f), origin rounded, as the lineage) or
+            ``exact`` (sub-pixel crop and exact inverse map-back) [choice: default is the lineage's].
+        hann_window: Multiply the score map by the centred Hann window.
+        clip_margin: Keep at least this many pixels of the box inside the image.
+        exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
+        color: Channel order of the frames handed in: ``bgr`` (OpenCV) or ``rgb``.
+        lost_threshold: ``update()`` reports ``ok=False`` when the top score is below this.
+    """
+
+    template_factor: float = 2.0
+    search_factor: float = 4.0
+    crop_mode: str = "ostrack"
+    hann_window: bool = True
+    clip_margin: float = 10.0
+    exit_policy: str = "dynamic"
+    color: str = "bgr"
+    lost_threshold: float = 0.2
+
+    def __post_init__(self) -> None:
+        _check_choice("track.crop_mode", self.crop_mode, ("ostrack", "exact"))
+        _check_choice("track.color", self.color, ("bgr", "rgb"))
+        parse_exit_policy(self.exit_policy, source="track.exit_policy")
+        for key in ("template_factor", "search_factor"):
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"track.{key}={getattr(self, key)} must be positive")
+
+
+def parse_exit_policy(policy: str, source: str = "exit policy") -> tuple[str, int | None]:
+    """Splits ``dynamic`` / ``full`` / ``fixed:k`` into (kind, k)."""
+    if policy in ("dynamic", "full"):
+        return policy, None
+    if policy.startswith("fixed:"):
+        try:
+            k = int(policy.split(":", 1)[1])
+        except ValueError:
+            k = -1
+        if k >= 1:
+            return "fixed", k
+    raise ConfigError(f"{source} {policy!r} is not one of dynamic, full, fixed:k (k ≥ 1)")
+
+
+def _check_choice(key: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{key}={value!r} is not one of {', '.join(choices)}")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Generic machinery
+
+
+def _resolve_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(value: Any, hint: Any, where: str) -> Any:
+    """Converts plain YAML data to the annotated type, or raises ConfigError naming ``where``."""
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        if isinstance(value, hint):
+            return value
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a mapping, got {value!r}")
+        return from_dict(hint, value, where)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, where)
+            except ConfigError as err:
+                errors.append(str(err))
+        raise ConfigError(f"{where}={value!r} does not match {hint}: {'; '.join(errors)}")
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        args = typing.get_args(hint)
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(args) != len(value):
+                raise ConfigError(f"{where} must have {len(args)} items, got {value!r}")
+            return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        item = args[0] if args else Any
+        items = [_coerce(v, item, f"{where}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a mapping, got {value!r}")
+        return dict(value)
+    if hint is Any:
+        return value
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where} must be true or false, got {value!r}")
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ConfigError(f"{where} must be an integer, got {value!r}")
+    if hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{where} must be a string, got {value!r}")
+    return value
+
+
+def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
+    """Builds a dataclass from a mapping, rejecting unknown keys."""
+    if data is None:
+        data = {}
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(unknown)} in {where}; known: {', '.join(sorted(fields))}")
+    hints = _resolve_hints(cls)
+    kwargs = {name: _coerce(value, hints[name], f"{where}.{name}") for name, value in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError as err:
+        raise ConfigError(f"{err} (in {where})") from None
+
+
+def to_dict(obj: Any) -> Any:
+    """Plain data (dicts, lists, scalars) from a dataclass tree."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def _parse_scalar(text: str) -> Any:
+    """Reads a command-line value with YAML rules (``4e-4`` is a number, ``[1,2]`` a list)."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value) if any(c in value for c in "eE.") else value
+        except ValueError:
+            return value
+    return value
+
+
+def apply_overrides(cls: type[T], base: T | dict[str, Any], overrides: list[str]) -> T:
+    """Applies dotted ``a.b=value`` overrides to a config and validates the result."""
+    data = to_dict(base) if dataclasses.is_dataclass(base) else dict(base or {})
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} is not of the form key=value")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = data
+        for part in parts[:-1]:
+            child = node.get(part)
+            if child is None:
+                child = {}
+                node[part] = child
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {item!r}: {part!r} is not a section")
+            node = child
+        node[parts[-1]] = _parse_scalar(text)
+    return from_dict(cls, data, where="config (after overrides)")
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    with path.open() as f:
+        try:
+            data = yaml.safe_load(f)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"config file {str(path)!r} is not valid YAML: {err}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(path)!r} must hold a mapping at the top level")
+    return data
+
+
+def load_config(cls: type[T], path: str | Path, overrides: list[str] | None = None) -> T:
+    """Loads a YAML file into ``cls`` and applies dotted overrides."""
+    data = load_yaml(path)
+    try:
+        base = from_dict(cls, data, where=str(path))
+    except ConfigError:
+        raise
+    return apply_overrides(cls, base, overrides or [])
+
+
+def dump_yaml(obj: Any, path: str | Path) -> None:
+    from bdtrack.utils.io import atomic_write_text
+
+    atomic_write_text(path, yaml.safe_dump(to_dict(obj), sort_keys=False))
+
+
+def config_json(obj: Any) -> str:
+    return json.dumps(to_dict(obj), sort_keys=True)

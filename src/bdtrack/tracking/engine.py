@@ -1,0 +1,91 @@
+"""What runs the network for the tracker: one template, then one search crop per frame.
+
+An engine takes uint8 RGB crops and returns the head's maps as numpy arrays plus the number of blocks it
+ran. :class:`TorchEngine` runs :class:`~bdtrack.models.bdtrack.BDTrackNet` in PyTorch; exported
+runtimes provide the same two methods, so the tracker's crops, window and map-back are shared by all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass
+class EngineOutput:
+    """Head outputs for one search crop: (H, W) score, (2, H, W) size and offset maps, blocks run."""
+
+    score_map: np.ndarray
+    size_map: np.ndarray
+    offset_map: np.ndarray
+    exit_layer: int
+
+
+class Engine(Protocol):
+    def set_template(self, template: np.ndarray) -> None: ...
+
+    def run(self, search: np.ndarray) -> EngineOutput: ...
+
+
+class Normalize(nn.Module):
+    """uint8 (B, H, W, 3) RGB → float (B, 3, H, W), /255, ImageNet mean/std (buffers follow the device)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1) * 255.0, persistent=False)
+        self.register_buffer("inv_std", 1.0 / (torch.tensor(IMAGENET_STD).view(1, 3, 1, 1) * 255.0), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = images.permute(0, 3, 1, 2).float()
+        return (x - self.mean) * self.inv_std
+
+
+class TorchEngine:
+    """Runs the PyTorch network at batch 1.
+
+    Args:
+        net: The network (put in eval mode here).
+        device: Where to run it.
+        exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
+        precision: ``fp32`` or ``bf16`` (autocast).
+    """
+
+    def __init__(
+        self, net: nn.Module, device: torch.device | str = "cpu", exit_policy: str = "dynamic", precision: str = "fp32"
+    ) -> None:
+        if precision not in ("fp32", "bf16", "fp16"):
+            raise ValueError(f"precision {precision!r} is not one of fp32, bf16, fp16")
+        self.device = torch.device(device)
+        self.net = net.to(self.device).eval()
+        self.normalize = Normalize().to(self.device)
+        self.exit_policy = exit_policy
+        self.precision = precision
+        self._template: torch.Tensor | None = None
+
+    def _tensor(self, image: np.ndarray) -> torch.Tensor:
+        return self.normalize(torch.from_numpy(image).unsqueeze(0).to(self.device))
+
+    def set_template(self, template: np.ndarray) -> None:
+        self._template = self._tensor(template)
+
+    @torch.inference_mode()
+    def run(self, search: np.ndarray) -> EngineOutput:
+        assert self._template is not None, "set_template() first"
+        x = self._tensor(search)
+        dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.precision)
+        with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
+            tok = self.net.forward_tokens(self._template, x, self.exit_policy)
+            maps = self.net.head(tok["tokens"])
+        return EngineOutput(
+            score_map=maps["score_map"][0, 0].float().cpu().numpy(),
+            size_map=maps["size_map"][0].float().cpu().numpy(),
+            offset_map=maps["offset_map"][0].float().cpu().numpy(),
+            exit_layer=int(tok["exit_layer"][0]),
+        )

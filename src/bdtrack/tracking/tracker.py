@@ -1,0 +1,150 @@
+"""The tracker: sees frames only, never ground truth (METHOD.md §6).
+
+Frame 1 gives the template (crop 2·sqrt(wh) → 128) once. Every later frame gives a search crop
+(4·sqrt(wh) → 256) around the previous box; the score map is multiplied by a centred Hann window, the
+box is read at the argmax cell, mapped back to the image and clipped with a 10 px margin.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from bdtrack.config import TrackConfig
+from bdtrack.tracking.crops import clip_box, crop_window, cxcywh_norm_to_image, warp_crop
+from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
+from bdtrack.tracking.frames import check_box, to_rgb
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """One frame's answer.
+
+    Attributes:
+        box: (x, y, w, h) in image pixels, always finite and inside the frame.
+        score: The frame's confidence: the top of the (unwindowed) score map, in [0, 1].
+        exit_layer: Number of Transformer blocks the network ran for this frame.
+    """
+
+    box: tuple[float, float, float, float]
+    score: float
+    exit_layer: int
+
+
+def _hann(size: int) -> np.ndarray:
+    k = np.arange(1, size + 1, dtype=np.float64)
+    w = 0.5 * (1 - np.cos(2 * np.pi * k / (size + 1)))
+    return np.outer(w, w).astype(np.float32)
+
+
+class Tracker:
+    """BDTrack single-object tracker.
+
+    Args:
+        engine: What runs the network (see :mod:`bdtrack.tracking.engine`).
+        config: Crop, window and exit settings.
+        template_size: Template crop side of the network.
+        search_size: Search crop side of the network.
+
+    Use :meth:`from_weights` to build one from a checkpoint, or :meth:`from_net` from a network.
+    """
+
+    def __init__(self, engine: Engine, config: TrackConfig | None = None, template_size: int = 128,
+                 search_size: int = 256) -> None:
+        self.engine = engine
+        self.config = config or TrackConfig()
+        self.template_size = template_size
+        self.search_size = search_size
+        self._box: np.ndarray | None = None
+        self._hw: tuple[int, int] | None = None
+        self._search_buf = np.zeros((search_size, search_size, 3), np.uint8)
+        self._window: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_net(cls, net: torch.nn.Module, config: TrackConfig | None = None, device: str = "cpu",
+                 precision: str = "fp32") -> Tracker:
+        config = config or TrackConfig()
+        engine = TorchEngine(net, device, config.exit_policy, precision)
+        return cls(engine, config, net.cfg.template_size, net.cfg.search_size)
+
+    @classmethod
+    def from_weights(cls, weights: str | Path | None = None, config: TrackConfig | None = None, *,
+                     model: str = "bdtrack_deit_tiny", device: str = "auto", precision: str = "fp32",
+                     trust_pickle: bool = False) -> Tracker:
+        """A tracker from a checkpoint file (our ``.safetensors``/``.pt``, or OSTrack-style with
+        ``trust_pickle``), or with the bundled model when ``weights`` is None."""
+        from bdtrack.models.checkpoint import load_model
+        from bdtrack.utils.env import resolve_device
+
+        net = load_model(weights, model=model, trust_pickle=trust_pickle)
+        return cls.from_net(net, config, str(resolve_device(device)), precision)
+
+    # ------------------------------------------------------------------ API
+    @property
+    def box(self) -> tuple[float, float, float, float] | None:
+        return None if self._box is None else tuple(float(v) for v in self._box)
+
+    def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
+        """Starts a track on ``frame`` with ``box`` = (x, y, w, h) in pixels."""
+        image = to_rgb(frame, self.config.color, "init frame")
+        hw = image.shape[:2]
+        init = check_box(box, hw, where)
+        win = crop_window(init, self.config.template_factor, self.template_size, self.config.crop_mode)
+        self.engine.set_template(warp_crop(image, win))
+        self._box = init
+        self._hw = hw
+
+    def track(self, frame: np.ndarray) -> TrackResult:
+        """Finds the target in the next frame."""
+        if self._box is None:
+            raise RuntimeError("Tracker.track() called before initialize()")
+        image = to_rgb(frame, self.config.color, "frame")
+        hw = image.shape[:2]
+        win = crop_window(self._box, self.config.search_factor, self.search_size, self.config.crop_mode)
+        out = self.engine.run(warp_crop(image, win, self._search_buf))
+        box, score = self._decode(out, win, hw)
+        self._box = box
+        self._hw = hw
+        return TrackResult(tuple(float(v) for v in box), score, out.exit_layer)
+
+    def _decode(self, out: EngineOutput, win, hw: tuple[int, int]) -> tuple[np.ndarray, float]:
+        score_map = out.score_map
+        feat = score_map.shape[-1]
+        if self.config.hann_window:
+            if self._window is None or self._window.shape != score_map.shape:
+                self._window = _hann(feat)
+            response = score_map * self._window
+        else:
+            response = score_map
+        idx = int(np.argmax(response))
+        iy, ix = divmod(idx, feat)
+        w, h = out.size_map[:, iy, ix]
+        ox, oy = out.offset_map[:, iy, ix]
+        pred = np.array([(ix + ox) / feat, (iy + oy) / feat, w, h], dtype=np.float64)
+        score = float(np.max(score_map))
+        box = cxcywh_norm_to_image(pred, win)
+        if not np.all(np.isfinite(box)) or box[2] <= 0 or box[3] <= 0:
+            # A degenerate prediction keeps the previous box: the tracker never emits NaN.
+            log.debug("non-finite or empty prediction %s; keeping the previous box", box)
+            box = self._box.copy()
+            score = score if math.isfinite(score) else 0.0
+        return clip_box(box, hw, self.config.clip_margin), score
+
+    # ------------------------------------------------------------------ OpenCV-style API
+    def init(self, frame: np.ndarray, box: object) -> None:
+        """OpenCV ``Tracker.init`` spelling of :meth:`initialize`."""
+        self.initialize(frame, box)
+
+    def update(self, frame: np.ndarray) -> tuple[bool, tuple[float, float, float, float]]:
+        """OpenCV ``Tracker.update`` spelling: ``(ok, box)``; ok is False below ``lost_threshold``."""
+        res = self.track(frame)
+        return res.score >= self.config.lost_threshold, res.box
+
