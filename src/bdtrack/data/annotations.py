@@ -1,0 +1,56 @@
+"""Reading and writing box files: one ``x,y,w,h`` per line, commas, tabs or spaces, ``NaN`` allowed."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from bdtrack.utils.io import atomic_write_text
+
+_SPLIT = re.compile(r"[,\s;]+")
+
+
+class AnnotationError(ValueError):
+    """A box file that cannot be parsed; the message names the file and the line."""
+
+
+def read_boxes(path: str | Path, columns: int = 4) -> np.ndarray:
+    """Reads an (N, columns) float array; empty lines are skipped, ``nan``/``NaN`` kept as NaN.
+
+    Raises:
+        AnnotationError: naming the file and the 1-based line of the first bad row.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise AnnotationError(f"annotation file {str(path)!r} does not exist")
+    rows: list[list[float]] = []
+    with path.open(encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, 1):
+            text = line.strip()
+            if not text:
+                continue
+            parts = [p for p in _SPLIT.split(text) if p]
+            try:
+                values = [float(p) for p in parts]
+            except ValueError:
+                raise AnnotationError(f"{path}:{lineno}: {text!r} is not {columns} numbers") from None
+            if len(values) != columns:
+                raise AnnotationError(f"{path}:{lineno}: {text!r} has {len(values)} values, expected {columns}")
+            rows.append(values)
+    return np.asarray(rows, dtype=np.float64).reshape(-1, columns)
+
+
+def format_box(box: np.ndarray, integer: bool = False, sep: str = ",") -> str:
+    if integer:
+        # pytracking/OSTrack write np.array(boxes).astype(int): truncation towards zero.
+        return sep.join(str(int(v)) if math.isfinite(v) else "nan" for v in box)
+    return sep.join(f"{v:.4f}".rstrip("0").rstrip(".") if math.isfinite(v) else "nan" for v in box)
+
+
+def write_boxes(path: str | Path, boxes: np.ndarray, integer: bool = False, sep: str = ",") -> None:
+    """Writes boxes atomically; ``integer`` gives the truncated tab-separated pytracking format."""
+    lines = [format_box(np.asarray(b, dtype=np.float64), integer, sep) for b in np.asarray(boxes).reshape(-1, 4)]
+    atomic_write_text(path, "\n".join(lines) + "\n")

@@ -1,0 +1,67 @@
+"""One video with its boxes: the common currency of training datasets and benchmarks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+class FrameReadError(OSError):
+    """A frame file that is missing or cannot be decoded; the message names the file and the sequence."""
+
+
+def read_frame(path: str | Path, sequence: str = "") -> np.ndarray:
+    """Reads an image as BGR uint8, or raises FrameReadError naming it."""
+    path = Path(path)
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        where = f" in sequence {sequence}" if sequence else ""
+        state = "does not exist" if not path.exists() else "cannot be decoded"
+        raise FrameReadError(f"frame {path.name}{where} {state} ({path})")
+    return image
+
+
+@dataclass
+class Sequence:
+    """A sequence of frames with one (x, y, w, h) box per frame.
+
+    Attributes:
+        name: Sequence name as the dataset spells it.
+        frames: Frame files in order.
+        boxes: (N, 4) float64 boxes; rows are NaN where the dataset marks the target absent.
+        visible: (N,) bool: the box is valid (finite, w > 0, h > 0) and not flagged absent.
+        attributes: Per-sequence attribute flags by short name (``FM``, ``CM``, ...).
+        dataset: The dataset it comes from.
+        invalid_rows: How many rows of the annotation were NaN or non-positive.
+    """
+
+    name: str
+    frames: list[Path]
+    boxes: np.ndarray
+    visible: np.ndarray | None = None
+    attributes: dict[str, bool] = field(default_factory=dict)
+    dataset: str = ""
+    invalid_rows: int = 0
+
+    def __post_init__(self) -> None:
+        self.boxes = np.asarray(self.boxes, dtype=np.float64).reshape(-1, 4)
+        valid = valid_boxes(self.boxes)
+        self.visible = valid if self.visible is None else (np.asarray(self.visible, bool) & valid)
+        self.invalid_rows = int((~valid).sum())
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def frame(self, index: int) -> np.ndarray:
+        """Frame ``index`` (0-based) as BGR uint8."""
+        return read_frame(self.frames[index], self.name)
+
+
+def valid_boxes(boxes: np.ndarray) -> np.ndarray:
+    """Rows that are finite with positive width and height."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
