@@ -18,6 +18,8 @@ import bdtrack
 _COMMAND_MODULES = [
     "bdtrack.cli.track",
     "bdtrack.cli.profile",
+    "bdtrack.cli.demo",
+    "bdtrack.cli.data",
 ]
 
 
