@@ -15,8 +15,9 @@ torch.set_num_threads(min(2, torch.get_num_threads()))
 
 def tiny_model_config(**overrides: object) -> ModelConfig:
     """A BDTrack network with the real structure at toy width: 6 blocks, d 32, 32/64 px crops."""
-    base = dict(name="tiny", embed_dim=32, depth=6, num_heads=2, template_size=32, search_size=64,
-                n_enf=2, head_channels=32)
+    base = dict(
+        name="tiny", embed_dim=32, depth=6, num_heads=2, template_size=32, search_size=64, n_enf=2, head_channels=32
+    )
     base.update(overrides)
     return ModelConfig(**base)
 

@@ -2,10 +2,10 @@ import dataclasses
 
 import pytest
 import torch
+from tests.conftest import tiny_model_config
 
 from bdtrack.models import build_model
 from bdtrack.models.bdtrack import BDTrackNet
-from tests.conftest import tiny_model_config
 
 
 def _inputs(cfg, b=1):
@@ -43,9 +43,17 @@ def test_default_network_shapes_and_dtypes():
     assert float(out["score_map"].min()) >= 1e-4 and float(out["score_map"].max()) <= 1 - 1e-4
     # timm names under backbone., OSTrack names under box_head.
     keys = set(net.state_dict())
-    for k in ("backbone.patch_embed.proj.weight", "backbone.blocks.11.attn.qkv.weight", "backbone.blocks.0.mlp.fc2.bias",
-              "backbone.norm.weight", "backbone.pos_embed_z", "backbone.pos_embed_x", "box_head.conv1_ctr.0.weight",
-              "box_head.conv5_size.weight", "exit_gates.7.fc.weight"):
+    for k in (
+        "backbone.patch_embed.proj.weight",
+        "backbone.blocks.11.attn.qkv.weight",
+        "backbone.blocks.0.mlp.fc2.bias",
+        "backbone.norm.weight",
+        "backbone.pos_embed_z",
+        "backbone.pos_embed_x",
+        "box_head.conv1_ctr.0.weight",
+        "box_head.conv5_size.weight",
+        "exit_gates.7.fc.weight",
+    ):
         assert k in keys
     assert "exit_gates.6.fc.weight" not in keys  # n_enf = 7: blocks 0..6 always run
     assert float(net.backbone.pos_embed_z.detach().abs().sum()) == 0.0  # zero-initialised

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from tests.conftest import tiny_model_config
 
 from bdtrack.models import build_model
 from bdtrack.models.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
 from bdtrack.models.pretrained import PretrainedError, load_pretrained_backbone
-from tests.conftest import tiny_model_config
 
 
 def _imagenet_state(cfg, grid=4, seed=0):
@@ -134,11 +134,11 @@ def test_pretrained_errors_name_the_file(tmp_path):
         load_pretrained_backbone(net, tmp_path / "missing.pth")
     bad = tmp_path / "bad.pth"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(PretrainedError, match="bad.pth"):
+    with pytest.raises(PretrainedError, match=r"bad\.pth"):
         load_pretrained_backbone(net, bad)
     wide = _imagenet_state(tiny_model_config(embed_dim=64, num_heads=2))
     torch.save(wide, tmp_path / "wide.pth")
-    with pytest.raises(PretrainedError, match="patch_embed.proj.weight has shape"):
+    with pytest.raises(PretrainedError, match=r"patch_embed\.proj\.weight has shape"):
         load_pretrained_backbone(net, tmp_path / "wide.pth")
 
 
@@ -155,7 +155,7 @@ def test_block_outputs_match_timm_deit_tiny():
     tokens = torch.randn(2, 320, 192)
     with torch.no_grad():
         a, b = tokens, tokens
-        for blk_ref, blk_ours in zip(ref.blocks, ours.blocks):
+        for blk_ref, blk_ours in zip(ref.blocks, ours.blocks, strict=True):
             a, b = blk_ref(a), blk_ours(b)
             assert (a - b).abs().max().item() < 1e-5
         assert (ref.norm(a) - ours.norm(b)).abs().max().item() < 1e-5
@@ -175,7 +175,7 @@ def test_checkpoint_round_trip(tmp_path, suffix):
     assert loaded.cfg == cfg
     for k, v in net.state_dict().items():
         assert torch.equal(loaded.state_dict()[k], v), k
-    state, cfg_dict, meta = read_checkpoint(path)
+    _, cfg_dict, meta = read_checkpoint(path)
     assert meta["format"] == "bdtrack" and cfg_dict["n_enf"] == 3
 
 
@@ -200,7 +200,7 @@ def test_checkpoint_that_does_not_match_the_config(tmp_path):
     with pytest.raises(CheckpointError, match="does not match the model"):
         load_model(tmp_path / "bare.pt", config=tiny_model_config(embed_dim=64))
     (tmp_path / "junk.safetensors").write_bytes(b"\x00" * 20)
-    with pytest.raises(CheckpointError, match="junk.safetensors"):
+    with pytest.raises(CheckpointError, match=r"junk\.safetensors"):
         load_model(tmp_path / "junk.safetensors")
     with pytest.raises(CheckpointError, match="does not exist"):
         load_model(tmp_path / "nope.pt")
@@ -237,7 +237,10 @@ def test_ostrack_style_checkpoint_needs_trust_pickle(tmp_path):
     try:
         settings = Settings()
         settings.env = {"workspace_dir": "/somewhere"}
-        torch.save({"net": theirs, "epoch": 300, "net_type": "AVTrack", "settings": settings}, tmp_path / "AVTrack_ep0300.pth.tar")
+        torch.save(
+            {"net": theirs, "epoch": 300, "net_type": "AVTrack", "settings": settings},
+            tmp_path / "AVTrack_ep0300.pth.tar",
+        )
     finally:
         for name in names:
             del sys.modules[name]

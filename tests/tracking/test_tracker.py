@@ -3,11 +3,11 @@ import math
 import cv2
 import numpy as np
 import pytest
+from tests.conftest import tiny_model_config
 
 from bdtrack.config import TrackConfig
 from bdtrack.models import build_model
 from bdtrack.tracking import InvalidBoxError, InvalidFrameError, Tracker, TrackResult
-from tests.conftest import tiny_model_config
 
 
 @pytest.fixture

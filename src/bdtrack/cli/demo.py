@@ -31,7 +31,7 @@ def _moving_target_clip(n: int, seed: int):
         x = 120 + 7.0 * i + 20 * np.sin(i / 6)
         y = 150 + 40 * np.sin(i / 9)
         f = ground.copy()
-        xi, yi = int(round(x)), int(round(y))
+        xi, yi = round(x), round(y)
         f[yi : yi + 28, xi : xi + 36] = patch
         frames.append(f)
         boxes.append((xi, yi, 36, 28))
@@ -63,7 +63,9 @@ def run(args: argparse.Namespace) -> int:
     boxes_arr = np.asarray(boxes)
     write_boxes(out / "boxes.txt", boxes_arr)
     ctr_err = np.linalg.norm((boxes_arr[:, :2] + boxes_arr[:, 2:] / 2) - (gt[:, :2] + gt[:, 2:] / 2), axis=1)
-    print(f"demo: tracked {len(frames)} generated frames; {len(times) / sum(times):.1f} FPS; "
-          f"mean blocks {np.mean(blocks):.2f}; mean centre error {ctr_err.mean():.1f} px")
+    print(
+        f"demo: tracked {len(frames)} generated frames; {len(times) / sum(times):.1f} FPS; "
+        f"mean blocks {np.mean(blocks):.2f}; mean centre error {ctr_err.mean():.1f} px"
+    )
     print(f"video: {out / 'demo.mp4'}; boxes: {out / 'boxes.txt'}")
     return 0

@@ -59,8 +59,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'blocks':>6} {'params M':>9} {'thop M':>7} {'MACs G':>7} {'thop G':>7} {'net ms':>7}")
     for c in costs:
         lat = f"{c.latency_ms:7.2f}" if c.latency_ms is not None else "      -"
-        print(f"{c.blocks:>6} {c.params / 1e6:9.3f} {c.params_thop / 1e6:7.3f} {c.macs / 1e9:7.3f} "
-              f"{c.macs_thop / 1e9:7.3f} {lat}")
+        print(
+            f"{c.blocks:>6} {c.params / 1e6:9.3f} {c.params_thop / 1e6:7.3f} {c.macs / 1e9:7.3f} "
+            f"{c.macs_thop / 1e9:7.3f} {lat}"
+        )
     if track_ms is not None:
         print(f"track() step at full depth (crop + network + window + map-back, 1280x720 frame): {track_ms:.2f} ms")
     return 0

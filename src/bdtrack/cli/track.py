@@ -10,8 +10,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("track", help="track one target through a video, a folder of frames or a camera")
     p.add_argument("source", help="video file, folder of frames, or camera index (0, 1, ...)")
     p.add_argument("--init", required=True, metavar="X,Y,W,H", help="the target's box in the first frame, pixels")
-    p.add_argument("--weights", help="checkpoint (.safetensors/.pt, or OSTrack .pth.tar with --trust-pickle); "
-                   "default: the bundled model")
+    p.add_argument(
+        "--weights",
+        help="checkpoint (.safetensors/.pt, or OSTrack .pth.tar with --trust-pickle); default: the bundled model",
+    )
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
     p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
     p.add_argument("--exit-policy", default="dynamic", help="dynamic, full or fixed:k (default: dynamic)")
@@ -34,8 +36,13 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.tracking.video import FrameSource, VideoWriter, draw_result
 
     init = parse_box(args.init, "--init")
-    tracker = Tracker.from_weights(args.weights, TrackConfig(exit_policy=args.exit_policy), model=args.model,
-                                   device=args.device, trust_pickle=args.trust_pickle)
+    tracker = Tracker.from_weights(
+        args.weights,
+        TrackConfig(exit_policy=args.exit_policy),
+        model=args.model,
+        device=args.device,
+        trust_pickle=args.trust_pickle,
+    )
     source = FrameSource(args.source)
     writer = VideoWriter(args.out, source.fps) if args.out else None
     boxes, blocks, times = [], [], []

@@ -36,9 +36,7 @@ class BDTrackNet(nn.Module):
         self.cfg = cfg
         self.backbone = ViTBackbone(cfg)
         self.exit_gates = (
-            nn.ModuleDict({str(b): ExitGate(cfg.num_tokens) for b in range(cfg.n_enf, cfg.depth)})
-            if cfg.deem
-            else None
+            nn.ModuleDict({str(b): ExitGate(cfg.num_tokens) for b in range(cfg.n_enf, cfg.depth)}) if cfg.deem else None
         )
         self.box_head = CenterHead(cfg.embed_dim, cfg.head_channels, cfg.feat_size)
 

@@ -26,7 +26,7 @@ from typing import Any
 import torch
 
 import bdtrack
-from bdtrack.config import ConfigError, ModelConfig, from_dict, to_dict
+from bdtrack.config import ModelConfig, from_dict, to_dict
 from bdtrack.models import build_model, model_config
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.utils.io import atomic_path, atomic_write
@@ -36,15 +36,28 @@ log = logging.getLogger(__name__)
 BUNDLED_WEIGHTS = Path(bdtrack.__file__).parent / "assets" / "bdtrack_synth.safetensors"
 
 # Fields that change parameter shapes or meaning; a checkpoint and a config must agree on them.
-_ARCH_FIELDS = ("embed_dim", "depth", "num_heads", "mlp_ratio", "patch_size", "qkv_bias", "template_size",
-                "search_size", "deem", "n_enf", "head_channels")
+_ARCH_FIELDS = (
+    "embed_dim",
+    "depth",
+    "num_heads",
+    "mlp_ratio",
+    "patch_size",
+    "qkv_bias",
+    "template_size",
+    "search_size",
+    "deem",
+    "n_enf",
+    "head_channels",
+)
 
 
 class CheckpointError(ValueError):
     """A checkpoint file that cannot be read or does not fit the model; the message names the file."""
 
 
-def save_model(net: BDTrackNet, path: str | Path, half: bool = False, extra_metadata: dict[str, str] | None = None) -> Path:
+def save_model(
+    net: BDTrackNet, path: str | Path, half: bool = False, extra_metadata: dict[str, str] | None = None
+) -> Path:
     """Writes the network in our format (``.safetensors`` or ``.pt``), atomically.
 
     Args:
@@ -57,23 +70,32 @@ def save_model(net: BDTrackNet, path: str | Path, half: bool = False, extra_meta
     state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
     if half:
         state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
-    meta = {"format": "bdtrack", "bdtrack_version": bdtrack.__version__,
-            "model_config": json.dumps(to_dict(net.cfg)), **(extra_metadata or {})}
+    meta = {
+        "format": "bdtrack",
+        "bdtrack_version": bdtrack.__version__,
+        "model_config": json.dumps(to_dict(net.cfg)),
+        **(extra_metadata or {}),
+    }
     if path.suffix == ".safetensors":
         from safetensors.torch import save_file
 
         with atomic_path(path) as tmp:
             save_file(state, str(tmp), metadata=meta)
     elif path.suffix in (".pt", ".pth"):
-        payload = {**{k: v for k, v in meta.items() if k != "model_config"},
-                   "model_config": to_dict(net.cfg), "state_dict": state}
+        payload = {
+            **{k: v for k, v in meta.items() if k != "model_config"},
+            "model_config": to_dict(net.cfg),
+            "state_dict": state,
+        }
         atomic_write(path, lambda f: torch.save(payload, f))
     else:
         raise CheckpointError(f"checkpoint path {str(path)!r} must end in .safetensors or .pt")
     return path
 
 
-def read_checkpoint(path: str | Path, trust_pickle: bool = False) -> tuple[dict[str, torch.Tensor], dict[str, Any] | None, dict[str, str]]:
+def read_checkpoint(
+    path: str | Path, trust_pickle: bool = False
+) -> tuple[dict[str, torch.Tensor], dict[str, Any] | None, dict[str, str]]:
     """Reads a file into (state dict, model config as a dict or None, metadata).
 
     Our formats keep our key names. OSTrack/AVTrack files are read only with ``trust_pickle`` and come
@@ -166,14 +188,19 @@ def map_ostrack_keys(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return out
 
 
-def config_from_checkpoint(cfg_dict: dict[str, Any] | None, path: str | Path, requested: ModelConfig | None) -> ModelConfig:
+def config_from_checkpoint(
+    cfg_dict: dict[str, Any] | None, path: str | Path, requested: ModelConfig | None
+) -> ModelConfig:
     """The model config to build: the file's, checked against an explicitly requested one."""
     if cfg_dict is None:
         return requested or ModelConfig()
     saved = from_dict(ModelConfig, cfg_dict, where=f"model config in {path}")
     if requested is not None:
-        diffs = [f"{f}={getattr(saved, f)!r} (config asks {getattr(requested, f)!r})"
-                 for f in _ARCH_FIELDS if getattr(saved, f) != getattr(requested, f)]
+        diffs = [
+            f"{f}={getattr(saved, f)!r} (config asks {getattr(requested, f)!r})"
+            for f in _ARCH_FIELDS
+            if getattr(saved, f) != getattr(requested, f)
+        ]
         if diffs:
             raise CheckpointError(f"checkpoint {str(path)!r} does not match the config: " + ", ".join(diffs))
         # Inference-time fields (exit ε, λ, attention path) come from the requested config.
@@ -181,14 +208,22 @@ def config_from_checkpoint(cfg_dict: dict[str, Any] | None, path: str | Path, re
     return saved
 
 
-def load_state(net: BDTrackNet, state: dict[str, torch.Tensor], path: str | Path, strict: bool = True) -> tuple[list[str], list[str]]:
+def load_state(
+    net: BDTrackNet, state: dict[str, torch.Tensor], path: str | Path, strict: bool = True
+) -> tuple[list[str], list[str]]:
     """Loads weights, raising a CheckpointError that lists wrong shapes and (when strict) missing keys."""
     own = net.state_dict()
-    wrong = [f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}"
-             for k, v in state.items() if k in own and own[k].shape != v.shape]
+    wrong = [
+        f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}"
+        for k, v in state.items()
+        if k in own and own[k].shape != v.shape
+    ]
     if wrong:
-        raise CheckpointError(f"checkpoint {str(path)!r} does not match the model: " + "; ".join(wrong[:6])
-                              + (f" (+{len(wrong) - 6} more)" if len(wrong) > 6 else ""))
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} does not match the model: "
+            + "; ".join(wrong[:6])
+            + (f" (+{len(wrong) - 6} more)" if len(wrong) > 6 else "")
+        )
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     if strict and (missing or unexpected):
@@ -201,8 +236,12 @@ def load_state(net: BDTrackNet, state: dict[str, torch.Tensor], path: str | Path
     return missing, unexpected
 
 
-def load_model(weights: str | Path | None = None, model: str | ModelConfig = "bdtrack_deit_tiny",
-               trust_pickle: bool = False, config: ModelConfig | None = None) -> BDTrackNet:
+def load_model(
+    weights: str | Path | None = None,
+    model: str | ModelConfig = "bdtrack_deit_tiny",
+    trust_pickle: bool = False,
+    config: ModelConfig | None = None,
+) -> BDTrackNet:
     """Builds a network and loads ``weights`` into it.
 
     Args:
@@ -227,7 +266,12 @@ def load_model(weights: str | Path | None = None, model: str | ModelConfig = "bd
     foreign = meta.get("format") == "ostrack"
     missing, unexpected = load_state(net, state, weights, strict=not foreign)
     if missing or unexpected:
-        log.warning("loaded %s: %d missing keys %s, %d unexpected keys %s", weights, len(missing),
-                    missing[:4], len(unexpected), unexpected[:4])
+        log.warning(
+            "loaded %s: %d missing keys %s, %d unexpected keys %s",
+            weights,
+            len(missing),
+            missing[:4],
+            len(unexpected),
+            unexpected[:4],
+        )
     return net.eval()
-

@@ -98,7 +98,9 @@ def _from_augreg(npz: dict[str, np.ndarray], path: Path) -> dict[str, torch.Tens
         out[b + "attn.qkv.weight"] = t(
             np.concatenate([npz[att + f"{n}/kernel"].reshape(d, -1).T for n in ("query", "key", "value")])
         )
-        out[b + "attn.qkv.bias"] = t(np.concatenate([npz[att + f"{n}/bias"].reshape(-1) for n in ("query", "key", "value")]))
+        out[b + "attn.qkv.bias"] = t(
+            np.concatenate([npz[att + f"{n}/bias"].reshape(-1) for n in ("query", "key", "value")])
+        )
         out[b + "attn.proj.weight"] = t(npz[att + "out/kernel"].reshape(-1, d).T)
         out[b + "attn.proj.bias"] = t(npz[att + "out/bias"])
         out[b + "mlp.fc1.weight"] = t(npz[mlp + "Dense_0/kernel"].T)
@@ -113,10 +115,10 @@ def resample_pos_embed(pos_embed: torch.Tensor, grid: int, num_prefix: int | Non
     """(1, P + n², d) pretrained position embeddings → (1, grid², d), bicubic, prefix tokens dropped."""
     n_total = pos_embed.shape[1]
     if num_prefix is None:
-        side = int(math.isqrt(n_total))
+        side = math.isqrt(n_total)
         num_prefix = n_total - side * side
     patches = pos_embed[:, num_prefix:]
-    side = int(math.isqrt(patches.shape[1]))
+    side = math.isqrt(patches.shape[1])
     if side * side != patches.shape[1]:
         raise PretrainedError(f"pos_embed with {n_total} entries is not a square grid plus prefix tokens")
     d = patches.shape[2]
@@ -139,8 +141,8 @@ def load_pretrained_backbone(net: BDTrackNet, path: str | Path) -> LoadReport:
     for key, value in state.items():
         if key == "pos_embed":
             if net.cfg.pos_embed_init == "interpolate":
-                z_grid = int(math.isqrt(net.cfg.num_template_tokens))
-                x_grid = int(math.isqrt(net.cfg.num_search_tokens))
+                z_grid = math.isqrt(net.cfg.num_template_tokens)
+                x_grid = math.isqrt(net.cfg.num_search_tokens)
                 to_load["pos_embed_z"] = resample_pos_embed(value, z_grid)
                 to_load["pos_embed_x"] = resample_pos_embed(value, x_grid)
             report.ignored.append(key)
@@ -158,6 +160,11 @@ def load_pretrained_backbone(net: BDTrackNet, path: str | Path) -> LoadReport:
     backbone.load_state_dict({k: v.to(own[k].dtype) for k, v in to_load.items()}, strict=False)
     report.loaded = sorted(to_load)
     report.missing = sorted(set(own) - set(to_load))
-    log.info("pretrained %s: loaded %d tensors; missing %s; unexpected %s", path, len(to_load),
-             report.missing, report.unexpected)
+    log.info(
+        "pretrained %s: loaded %d tensors; missing %s; unexpected %s",
+        path,
+        len(to_load),
+        report.missing,
+        report.unexpected,
+    )
     return report

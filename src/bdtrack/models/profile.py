@@ -50,8 +50,10 @@ def params_at_depth(net: BDTrackNet, blocks: int) -> tuple[int, int]:
 
 def _inputs(net: BDTrackNet, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     c = net.cfg
-    return (torch.randn(1, 3, c.template_size, c.template_size, device=device),
-            torch.randn(1, 3, c.search_size, c.search_size, device=device))
+    return (
+        torch.randn(1, 3, c.template_size, c.template_size, device=device),
+        torch.randn(1, 3, c.search_size, c.search_size, device=device),
+    )
 
 
 @torch.inference_mode()

@@ -57,9 +57,7 @@ def crop_window(box: np.ndarray | tuple, factor: float, out_size: int, mode: str
 def warp_matrix(win: CropWindow) -> np.ndarray:
     """2×3 affine map from image pixels to crop pixels (pixel centres aligned as ``cv2.resize`` does)."""
     s = win.scale
-    return np.array(
-        [[s, 0.0, -s * win.x0 + 0.5 * s - 0.5], [0.0, s, -s * win.y0 + 0.5 * s - 0.5]], dtype=np.float64
-    )
+    return np.array([[s, 0.0, -s * win.x0 + 0.5 * s - 0.5], [0.0, s, -s * win.y0 + 0.5 * s - 0.5]], dtype=np.float64)
 
 
 def warp_crop(image: np.ndarray, win: CropWindow, out: np.ndarray | None = None) -> np.ndarray:

@@ -56,8 +56,9 @@ class Tracker:
     Use :meth:`from_weights` to build one from a checkpoint, or :meth:`from_net` from a network.
     """
 
-    def __init__(self, engine: Engine, config: TrackConfig | None = None, template_size: int = 128,
-                 search_size: int = 256) -> None:
+    def __init__(
+        self, engine: Engine, config: TrackConfig | None = None, template_size: int = 128, search_size: int = 256
+    ) -> None:
         self.engine = engine
         self.config = config or TrackConfig()
         self.template_size = template_size
@@ -69,16 +70,24 @@ class Tracker:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_net(cls, net: torch.nn.Module, config: TrackConfig | None = None, device: str = "cpu",
-                 precision: str = "fp32") -> Tracker:
+    def from_net(
+        cls, net: torch.nn.Module, config: TrackConfig | None = None, device: str = "cpu", precision: str = "fp32"
+    ) -> Tracker:
         config = config or TrackConfig()
         engine = TorchEngine(net, device, config.exit_policy, precision)
         return cls(engine, config, net.cfg.template_size, net.cfg.search_size)
 
     @classmethod
-    def from_weights(cls, weights: str | Path | None = None, config: TrackConfig | None = None, *,
-                     model: str = "bdtrack_deit_tiny", device: str = "auto", precision: str = "fp32",
-                     trust_pickle: bool = False) -> Tracker:
+    def from_weights(
+        cls,
+        weights: str | Path | None = None,
+        config: TrackConfig | None = None,
+        *,
+        model: str = "bdtrack_deit_tiny",
+        device: str = "auto",
+        precision: str = "fp32",
+        trust_pickle: bool = False,
+    ) -> Tracker:
         """A tracker from a checkpoint file (our ``.safetensors``/``.pt``, or OSTrack-style with
         ``trust_pickle``), or with the bundled model when ``weights`` is None."""
         from bdtrack.models.checkpoint import load_model
@@ -147,4 +156,3 @@ class Tracker:
         """OpenCV ``Tracker.update`` spelling: ``(ok, box)``; ok is False below ``lost_threshold``."""
         res = self.track(frame)
         return res.score >= self.config.lost_threshold, res.box
-

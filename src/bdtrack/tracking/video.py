@@ -91,10 +91,15 @@ class FrameSource:
             self.capture.release()
 
 
-def draw_result(frame: np.ndarray, box: tuple[float, ...], score: float | None = None,
-                exit_layer: int | None = None, color: tuple[int, int, int] = (0, 220, 0)) -> np.ndarray:
+def draw_result(
+    frame: np.ndarray,
+    box: tuple[float, ...],
+    score: float | None = None,
+    exit_layer: int | None = None,
+    color: tuple[int, int, int] = (0, 220, 0),
+) -> np.ndarray:
     """Draws the box and a label (score, exit layer) on a BGR frame, in place, and returns it."""
-    x, y, w, h = (int(round(v)) for v in box)
+    x, y, w, h = (round(float(v)) for v in box)
     cv2.rectangle(frame, (x, y), (x + w, y + h), color, 2)
     parts = []
     if score is not None:

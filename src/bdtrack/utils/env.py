@@ -33,7 +33,7 @@ def environment_info() -> dict[str, Any]:
     return info
 
 
-def resolve_device(device: str | None) -> "torch.device":  # noqa: F821
+def resolve_device(device: str | None) -> torch.device:  # noqa: F821
     """``auto`` → CUDA when available, else CPU; otherwise the named device."""
     import torch
 
