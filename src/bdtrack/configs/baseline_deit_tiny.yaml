@@ -1,0 +1,48 @@
+# The baseline of the paper's ablation (Table 4): DeiT-tiny tracker without MBRV and without DEEM. One GPU:
+#   bdtrack train baseline_deit_tiny --pretrained deit_tiny_patch16_224.pth --out runs/baseline_deit_tiny
+# Data roots: $BDTRACK_DATA/<dataset folder>, or data.datasets with explicit roots.
+name: baseline_deit_tiny
+model:
+  name: baseline_deit_tiny
+  backbone: deit_tiny
+  embed_dim: 192
+  depth: 12
+  num_heads: 3
+  template_size: 128
+  search_size: 256
+  pos_embed_init: zero
+  deem: false        # the full-depth baseline: no exit gates
+  n_enf: 7            # [choice] blocks before the first exit gate
+  exit_eps: 0.05
+  exit_lambda: 1.0    # [choice] λ
+data:
+  datasets:           # 1:1:1:1
+    - {name: lasot, split: train}
+    - {name: got10k, split: vottrain}
+    - {name: coco, split: train2017}
+    - {name: trackingnet, split: TRAIN_0-11}
+  samples_per_epoch: 60000
+  max_gap: 200
+  template_size: 128
+  search_size: 256
+  search_center_jitter: 3.0
+  search_scale_jitter: 0.25
+  num_workers: 8
+train:
+  epochs: 300
+  batch_size: 32
+  lr: 4.0e-4
+  backbone_lr_mult: 0.1
+  weight_decay: 1.0e-4
+  lr_drop_epoch: 240
+  grad_clip: 0.1
+  mbrv: false        # no blurred pass, no L_br
+  br_weight: 1.0e-4   # ρ
+  spar_weight: 1.0e+3 # γ
+  spar_target: 0.4    # [choice] τ
+  amp: none
+  seed: 3407
+  checkpoint_every_epochs: 1
+  checkpoint_every_steps: 500
+  keep_last: 3
+  keep_every_epochs: 40

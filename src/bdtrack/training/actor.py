@@ -1,0 +1,214 @@
+"""The actor: turns a batch and the network's outputs into BDTrack's losses (pytracking's "actor").
+
+A batch (the data side's contract) is a dict of tensors: ``template`` (B,3,Ht,Wt) and ``search``
+(B,3,Hs,Ws) float RGB in [0, 1], not normalised; ``template_box`` and ``search_box`` (B,4) normalised
+(x1, y1, w, h) in crop coordinates. :meth:`BDTrackActor.prepare` moves it to the device, blurs the
+template for MBRV (before normalisation, METHOD.md §3) and normalises with the ImageNet mean/std;
+:class:`TrainingModel` runs the clean pass and the blurred pass at the clean pass's exit depth in one
+forward (so DistributedDataParallel sees one forward per step); :meth:`BDTrackActor.compute_losses` gives
+L = L_cls + 2·L_iou + 5·L_L1 + ρ·L_br + γ·L_spar and a dict of detached stats.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from bdtrack.config import ModelConfig
+from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD
+from bdtrack.training.config import TrainConfig
+from bdtrack.training.losses import (
+    blur_robust_loss,
+    box_cxcywh_to_xyxy,
+    box_xywh_to_xyxy,
+    focal_loss,
+    gaussian_heatmap,
+    giou_loss,
+    l1_loss,
+    sparsity_loss,
+)
+
+BATCH_KEYS = ("template", "search", "template_box", "search_box")
+
+
+class ImageNormalize(nn.Module):
+    """float RGB (B, 3, H, W) in [0, 1] → (x − mean)/std with the ImageNet constants.
+
+    The float-CHW counterpart of :class:`bdtrack.tracking.engine.Normalize` (uint8 HWC): for
+    x = u8/255 both give the same values, so training and tracking see identically normalised crops.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("inv_std", 1.0 / torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return (images - self.mean) * self.inv_std
+
+
+class TrainingModel(nn.Module):
+    """The module that the optimiser (and DDP) sees: the network plus MBRV's second pass.
+
+    Args:
+        net: The BDTrack network.
+    """
+
+    def __init__(self, net: BDTrackNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(
+        self,
+        template: torch.Tensor,
+        search: torch.Tensor,
+        template_blurred: torch.Tensor | None = None,
+        deem_active: bool = True,
+    ) -> dict[str, torch.Tensor]:
+        """Clean pass [Z, X] (the DEEM rule when ``deem_active``, else full depth) and, when a blurred
+        template is given, the pass [Z′, X] with each sample running as many blocks as in the clean pass.
+
+        Returns:
+            The network's outputs plus ``template_tokens_blurred`` (B, K_z, d) with MBRV. Without DEEM
+            active the exit scores come back detached, so no parameter is reachable from the outputs
+            without reaching the loss (what DDP's unused-parameter search relies on).
+        """
+        out = self.net(template, search, policy="dynamic" if deem_active else "full")
+        if not deem_active:
+            out["exit_scores"] = out["exit_scores"].detach()
+        if template_blurred is not None:
+            blurred = self.net.forward_tokens(template_blurred, search, exec_blocks=out["exit_layer"])
+            out["template_tokens_blurred"] = blurred["tokens"][:, : self.net.cfg.num_template_tokens]
+        return out
+
+
+def _identity(t: torch.Tensor) -> torch.Tensor:
+    return t
+
+
+class BDTrackActor:
+    """Batch → inputs → losses, with the switches of :class:`TrainConfig`.
+
+    Args:
+        cfg: The training config (loss weights, MBRV, τ, DEEM start).
+        model_cfg: The model config (feature-map size, whether gates exist).
+        world_size: Processes the global batch is split over.
+        reduce_sum: Sums a tensor over processes (identity in one process); used for the number of
+            positives that normalises the focal loss over the global batch.
+        blur: ``blur(images, generator) -> images`` on a [0, 1] batch; default
+            :func:`bdtrack.data.blur.random_motion_blur`.
+    """
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        model_cfg: ModelConfig,
+        world_size: int = 1,
+        reduce_sum: Callable[[torch.Tensor], torch.Tensor] = _identity,
+        blur: Callable[..., torch.Tensor] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.model_cfg = model_cfg
+        self.world_size = world_size
+        self.reduce_sum = reduce_sum
+        self.normalize = ImageNormalize()
+        if blur is None and cfg.mbrv:
+            from bdtrack.data.blur import random_motion_blur
+
+            blur = random_motion_blur
+        self.blur = blur
+        self.deem_active = model_cfg.deem and cfg.deem_start_epoch == 0
+
+    def begin_epoch(self, epoch: int) -> None:
+        """DEEM routes the samples (and L_spar counts) from ``train.deem_start_epoch`` on."""
+        self.deem_active = self.model_cfg.deem and epoch >= self.cfg.deem_start_epoch
+
+    def to(self, device: torch.device) -> BDTrackActor:
+        self.normalize = self.normalize.to(device)
+        return self
+
+    def prepare(
+        self, batch: dict[str, torch.Tensor], device: torch.device, generator: torch.Generator | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Device copy, MBRV blur of the [0, 1] template, normalisation; returns the model's inputs."""
+        missing = [k for k in BATCH_KEYS if k not in batch]
+        if missing:
+            raise KeyError(f"training batch lacks {missing}; it has {sorted(batch)}")
+        non_blocking = device.type == "cuda"
+        template = batch["template"].to(device, torch.float32, non_blocking=non_blocking)
+        search = batch["search"].to(device, torch.float32, non_blocking=non_blocking)
+        size = self.model_cfg.template_size, self.model_cfg.search_size
+        if template.shape[-2:] != (size[0], size[0]) or search.shape[-2:] != (size[1], size[1]):
+            raise ValueError(
+                f"batch crops template {tuple(template.shape)} / search {tuple(search.shape)} do not match "
+                f"model.template_size={size[0]} / model.search_size={size[1]}"
+            )
+        inputs = {"template": self.normalize(template), "search": self.normalize(search)}
+        if self.cfg.mbrv:
+            assert self.blur is not None
+            inputs["template_blurred"] = self.normalize(self.blur(template, generator=generator))
+        return inputs
+
+    def forward(self, model: nn.Module, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return model(inputs["template"], inputs["search"], inputs.get("template_blurred"), deem_active=self.deem_active)
+
+    def compute_losses(
+        self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total loss and detached stats (``loss``, ``loss_cls``, ``loss_giou``, ``loss_l1``,
+        ``loss_br``, ``loss_spar``, ``iou``, ``exit_layer``, ``exit_score``)."""
+        cfg = self.cfg
+        score_map = outputs["score_map"].float()
+        device = score_map.device
+        gt = batch["search_box"].to(device, torch.float32)
+        heat = gaussian_heatmap(gt, score_map.shape[-1], cfg.heatmap_min_overlap)
+        num_pos = self.reduce_sum(heat.eq(1).sum().float())
+        l_cls = focal_loss(score_map, heat, cfg.focal_alpha, cfg.focal_beta, num_pos, self.world_size)
+        pred_xyxy = box_cxcywh_to_xyxy(outputs["pred_boxes"].float())
+        gt_xyxy = box_xywh_to_xyxy(gt).clamp(0.0, 1.0)
+        l_giou, iou = giou_loss(pred_xyxy, gt_xyxy)
+        l_l1 = l1_loss(pred_xyxy, gt_xyxy)
+        zero = score_map.new_zeros(())
+        l_br = (
+            blur_robust_loss(outputs["template_tokens"], outputs["template_tokens_blurred"])
+            if "template_tokens_blurred" in outputs
+            else zero
+        )
+        l_spar = (
+            sparsity_loss(outputs["exit_scores"], outputs["exit_mask"], cfg.spar_target) if self.deem_active else zero
+        )
+        loss = (
+            cfg.cls_weight * l_cls
+            + cfg.giou_weight * l_giou
+            + cfg.l1_weight * l_l1
+            + cfg.br_weight * l_br
+            + cfg.spar_weight * l_spar
+        )
+        stats = {
+            "loss": loss,
+            "loss_cls": l_cls,
+            "loss_giou": l_giou,
+            "loss_l1": l_l1,
+            "loss_br": l_br,
+            "loss_spar": l_spar,
+            "iou": iou.mean(),
+            "exit_layer": outputs["exit_layer"].float().mean(),
+        }
+        mask = outputs["exit_mask"]
+        if mask.numel():
+            stats["exit_score"] = (outputs["exit_scores"].float() * mask).sum() / mask.sum().clamp_min(1)
+        return loss, {k: v.detach() for k, v in stats.items()}
+
+    def __call__(
+        self,
+        model: nn.Module,
+        batch: dict[str, torch.Tensor],
+        device: torch.device,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """prepare → forward → compute_losses (the caller sets autocast around it)."""
+        outputs = self.forward(model, self.prepare(batch, device, generator))
+        return self.compute_losses(batch, outputs)
