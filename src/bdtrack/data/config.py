@@ -44,6 +44,12 @@ class DataConfig:
         crop_mode: ``ostrack`` or ``exact``, as the tracker's.
         num_workers: DataLoader workers.
         seed: Base seed of the sampler.
+        patch_size: Stride of the token grids (16): a crop is rejected when its valid-pixel mask,
+            nearest-downsampled to (size / patch_size)², is all padding.
+        min_sequence_length / min_visible_frames: A video is sampled only with at least this many frames
+            (20) and visible boxes (5; pytracking's "more than 2·(1 + 1)").
+        gap_increase: When no visible search frame lies within the gap, the gap grows by this much (5).
+        prefetch_factor: Batches each DataLoader worker prepares ahead.
     """
 
     datasets: tuple[DatasetEntry, ...] = field(
@@ -71,6 +77,11 @@ class DataConfig:
     crop_mode: str = "ostrack"
     num_workers: int = 4
     seed: int = 3407
+    patch_size: int = 16
+    min_sequence_length: int = 20
+    min_visible_frames: int = 5
+    gap_increase: int = 5
+    prefetch_factor: int = 2
 
     def __post_init__(self) -> None:
         if not self.datasets:
@@ -80,3 +91,31 @@ class DataConfig:
         for e in self.datasets:
             if e.weight < 0:
                 raise ConfigError(f"data.datasets[{e.name}].weight={e.weight} must not be negative")
+        if not sum(e.weight for e in self.datasets) > 0:
+            raise ConfigError("data.datasets: the weights sum to zero; at least one dataset needs a positive weight")
+        for key in ("template_size", "search_size"):
+            size = getattr(self, key)
+            if size <= 0 or self.patch_size <= 0 or size % self.patch_size:
+                raise ConfigError(f"data.{key}={size} must be a positive multiple of data.patch_size={self.patch_size}")
+        for key in ("template_factor", "search_factor"):
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"data.{key}={getattr(self, key)} must be positive")
+        for key in ("template_center_jitter", "template_scale_jitter", "search_center_jitter", "search_scale_jitter"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"data.{key}={getattr(self, key)} must not be negative")
+        for key in ("gray_prob", "joint_flip_prob", "crop_flip_prob"):
+            if not 0.0 <= getattr(self, key) <= 1.0:
+                raise ConfigError(f"data.{key}={getattr(self, key)} is not a probability in [0, 1]")
+        if not 0.0 <= self.brightness < 1.0:
+            raise ConfigError(f"data.brightness={self.brightness} must lie in [0, 1)")
+        if self.crop_mode not in ("ostrack", "exact"):
+            raise ConfigError(f"data.crop_mode={self.crop_mode!r} is not one of ostrack, exact")
+        for key in ("max_gap", "min_sequence_length", "gap_increase", "prefetch_factor"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"data.{key}={getattr(self, key)} must be at least 1")
+        if self.min_visible_frames < 2:
+            raise ConfigError(
+                f"data.min_visible_frames={self.min_visible_frames} must be at least 2 (template + search)"
+            )
+        if self.num_workers < 0:
+            raise ConfigError(f"data.num_workers={self.num_workers} must not be negative")

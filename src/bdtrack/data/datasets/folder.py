@@ -1,0 +1,89 @@
+"""A generic layout for your own videos: one folder per sequence with frames and ``groundtruth.txt``.
+
+Layout (also in ``docs/data.md``)::
+
+    <root>/<sequence>/groundtruth.txt    one x,y,w,h per frame (commas, tabs or spaces), top-left corner,
+                                         pixels; NaN or a zero/negative width or height = target absent
+                                         (``groundtruth_rect.txt`` is accepted too, as OTB names it)
+    <root>/<sequence>/img/*.jpg          the frames (.jpg, .jpeg, .png, .bmp), in natural order
+                                         (frame2 before frame10); or directly in <root>/<sequence>/
+    <root>/<sequence>/absence.label      optional: one 0/1 per frame, 1 = target absent
+
+The number of frames must equal the number of annotation rows. Split: empty (every sequence folder
+that holds a ``groundtruth.txt``) or a path to a file of sequence names. The layout is the one the
+``folder`` benchmark loader reads (:mod:`bdtrack.evaluation.benchmarks.folder`), so one tree serves for
+training and for evaluation; this adapter adds ``absence.label``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bdtrack.data.datasets.common import (
+    list_images,
+    load_boxes,
+    natural_key,
+    read_flags,
+    read_name_list,
+    split_file,
+)
+from bdtrack.data.registry import CheckReport, DatasetLayoutError
+from bdtrack.data.sequence import Sequence
+
+ANNOTATION_NAMES = ("groundtruth.txt", "groundtruth_rect.txt")
+
+
+def frame_dir(seq_dir: Path) -> Path:
+    return seq_dir / "img" if (seq_dir / "img").is_dir() else seq_dir
+
+
+def annotation_file(seq_dir: Path) -> Path | None:
+    for name in ANNOTATION_NAMES:
+        if (seq_dir / name).is_file():
+            return seq_dir / name
+    return None
+
+
+def load_sequence(seq_dir: Path, dataset: str = "folder") -> Sequence:
+    gt = annotation_file(seq_dir)
+    if gt is None:
+        raise DatasetLayoutError(f"sequence folder {seq_dir} has no groundtruth.txt")
+    boxes = load_boxes(gt)
+    frames = list_images(frame_dir(seq_dir))
+    if len(frames) != len(boxes):
+        raise DatasetLayoutError(
+            f"sequence {seq_dir.name}: {len(frames)} frames in {frame_dir(seq_dir)} but {len(boxes)} rows in {gt}; "
+            f"they must match one to one"
+        )
+    visible = None
+    if (seq_dir / "absence.label").is_file():
+        visible = read_flags(seq_dir / "absence.label", len(boxes), gt) == 0
+    return Sequence(seq_dir.name, frames, boxes, visible=visible, dataset=dataset)
+
+
+def load(root: Path, split: str = "") -> list[Sequence]:
+    root = Path(root)
+    path = split_file(split) if split else None
+    if split and path is None:
+        raise DatasetLayoutError(f"folder dataset split {split!r} is not a list file; leave it empty for all sequences")
+    if path is not None:
+        names = read_name_list(path)
+        missing = [n for n in names if not (root / n).is_dir()]
+        if missing:
+            raise DatasetLayoutError(f"{path} names sequences missing under {root}: {', '.join(missing[:5])}")
+    else:
+        names = sorted((p.name for p in root.iterdir() if p.is_dir() and annotation_file(p)), key=natural_key)
+        if not names:
+            raise DatasetLayoutError(f"no <sequence>/groundtruth.txt under {root} (see docs/data.md for the layout)")
+    return [load_sequence(root / n) for n in names]
+
+
+def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:
+    short = [s.name for s in sequences if len(s) < 20 or int(np.sum(s.visible)) < 5]
+    if short:
+        report.notes.append(
+            f"{len(short)} sequences have fewer than 20 frames or 5 visible boxes and are not sampled for "
+            f"training pairs with the default data.min_sequence_length / min_visible_frames: {', '.join(short[:5])}"
+        )
