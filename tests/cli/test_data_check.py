@@ -1,0 +1,65 @@
+"""``bdtrack data check NAME ROOT`` on good and broken trees, and on every registered dataset name."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+from tests.evaluation.eval_layouts import boxes, moving_square_benchmark, write_jpg, write_rows
+
+from bdtrack.cli import data_check
+from bdtrack.data.registry import all_datasets
+
+
+def check(argv):
+    parser = argparse.ArgumentParser()
+    data_check.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["check", *argv, "--no-progress"])
+    return args.func(args)
+
+
+def test_good_uav123_layout_tree_passes(tmp_path, capsys):
+    moving_square_benchmark(tmp_path, n=5)
+    assert check(["uav123", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "2 sequences, 10 frames, 0 invalid rows" in out and "custom tree" in out and out.strip().endswith("OK")
+
+
+def test_broken_tree_lists_each_problem(tmp_path, capsys):
+    write_rows(tmp_path / "a/groundtruth.txt", [[1, 2, 3, 4], [float("nan")] * 4, [0, 0, 0, 0], [1, 2, 3, 4]])
+    for i in (1, 2, 3):
+        write_jpg(tmp_path / "a" / f"{i:04d}.jpg")
+    (tmp_path / "a" / "0003.jpg").write_bytes(b"garbage")  # the last frame does not decode
+    assert check(["folder", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "1 sequences, 4 frames, 2 invalid rows" in out
+    assert "a: 3 frames for 4 boxes" in out and "0003.jpg in sequence a cannot be decoded" in out
+
+
+def test_official_lengths_are_checked(tmp_path, capsys):
+    write_rows(tmp_path / "Car6/groundtruth_rect.txt", boxes(3))
+    for i in (1, 2, 3):
+        write_jpg(tmp_path / "Car6/img" / f"{i:05d}.jpg")
+    assert check(["dtb70", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "Car6 has 3 frames, official 381" in out and "69 of the 70 official DTB70 sequences are missing" in out
+
+
+def test_annotation_errors_are_reported_not_raised(tmp_path, capsys):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a/groundtruth.txt").write_text("1,2,3\n")
+    assert check(["folder", str(tmp_path)]) == 1
+    assert "groundtruth.txt:1: '1,2,3' has 3 values, expected 4" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", sorted(all_datasets()))
+def test_every_registered_dataset_checks_an_empty_tree_cleanly(tmp_path, capsys, name):
+    assert check([name, str(tmp_path)]) == 1
+    assert "PROBLEM: cannot load" in capsys.readouterr().out
+
+
+def test_unknown_name_and_list(capsys):
+    with pytest.raises(ValueError, match="unknown dataset 'nope'"):
+        check(["nope", "."])
+    assert check(["--list"]) == 0
+    assert "uav123" in capsys.readouterr().out
