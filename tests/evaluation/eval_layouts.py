@@ -32,8 +32,13 @@ def boxes(n: int, x0: float = 4, y0: float = 3) -> np.ndarray:
     return np.array([[x0 + i, y0 + i, 10, 8] for i in range(n)], dtype=float)
 
 
-def moving_square_frames(n: int, size: tuple[int, int] = (160, 120), target: int = 40, seed: int = 0,
-                         velocity: tuple[float, float] = (2.0, 1.0)) -> tuple[list[np.ndarray], np.ndarray]:
+def moving_square_frames(
+    n: int,
+    size: tuple[int, int] = (160, 120),
+    target: int = 40,
+    seed: int = 0,
+    velocity: tuple[float, float] = (2.0, 1.0),
+) -> tuple[list[np.ndarray], np.ndarray]:
     """Frames (BGR) of a blurred-noise square moving over a blurred-noise background, and its boxes."""
     rng = np.random.default_rng(seed)
     w, h = size
@@ -48,7 +53,7 @@ def moving_square_frames(n: int, size: tuple[int, int] = (160, 120), target: int
         if not 0 <= y + vy <= h - target:
             vy = -vy
         frame = background.copy()
-        xi, yi = int(round(x)), int(round(y))
+        xi, yi = round(x), round(y)
         frame[yi : yi + target, xi : xi + target] = texture
         frames.append(frame)
         gt.append([xi, yi, target, target])
@@ -56,8 +61,13 @@ def moving_square_frames(n: int, size: tuple[int, int] = (160, 120), target: int
     return frames, np.asarray(gt, dtype=float)
 
 
-def moving_square_benchmark(root: Path, names: tuple[str, ...] = ("square_a", "square_b"), n: int = 20,
-                            size: tuple[int, int] = (160, 120), target: int = 40) -> dict[str, np.ndarray]:
+def moving_square_benchmark(
+    root: Path,
+    names: tuple[str, ...] = ("square_a", "square_b"),
+    n: int = 20,
+    size: tuple[int, int] = (160, 120),
+    target: int = 40,
+) -> dict[str, np.ndarray]:
     """A UAV123-layout benchmark (custom names, whole folders from frame 1, 13-column att files)."""
     root = Path(root)
     out = {}

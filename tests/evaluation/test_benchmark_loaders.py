@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.evaluation.eval_layouts import boxes, write_jpg, write_rows
 
 from bdtrack.data.annotations import AnnotationError
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
 from bdtrack.evaluation.benchmarks import BENCHMARKS
 from bdtrack.evaluation.benchmarks.uav123 import UAV20L_LENGTHS, official_lengths, sequence_table
-from tests.evaluation.eval_layouts import boxes, write_jpg, write_rows
 
 NAN = np.nan
 
@@ -81,7 +81,9 @@ def test_uav123_split_sequences_start_at_their_official_frame(tmp_path):
     assert [p.name for p in bird.frames] == ["000775.jpg", "000776.jpg", "000777.jpg", "000778.jpg"]
     assert bird.frames[0].parent.name == "bird1" and all(p.is_file() for p in bird.frames)
     assert bird.invalid_rows == 1 and np.isnan(bird.boxes[2]).all()
-    assert bird.attributes["SV"] and bird.attributes["OV"] and not bird.attributes["FOC"] and "MB" not in bird.attributes
+    assert (
+        bird.attributes["SV"] and bird.attributes["OV"] and not bird.attributes["FOC"] and "MB" not in bird.attributes
+    )
     report = check("uav123", tmp_path, seqs)
     assert any("bird1_2 has 4 frames, official 703" in p for p in report.problems)
     assert any("121 of the 123 official UAV123 sequences are missing" in p for p in report.problems)
@@ -116,7 +118,9 @@ def test_uav123_10fps_and_uav20l(tmp_path):
     write_rows(tmp_path / "anno/UAV20L/bird1.txt", boxes(3))
     _uav123_frames(tmp_path, "UAV123", "bird1", 1, 3)
     s = load("uav20l", tmp_path)["bird1"]
-    assert [p.name for p in s.frames] == ["000001.jpg", "000002.jpg", "000003.jpg"] and all(p.is_file() for p in s.frames)
+    assert [p.name for p in s.frames] == ["000001.jpg", "000002.jpg", "000003.jpg"] and all(
+        p.is_file() for p in s.frames
+    )
 
 
 # ---------------------------------------------------------------------------------------------- UAVDT
@@ -133,8 +137,17 @@ def test_uavdt_both_layouts(tmp_path, official):
         write_jpg(images / "S0101" / f"img{i:06d}.jpg")
     s = load("uavdt", tmp_path)["S0101"]
     assert [p.name for p in s.frames] == ["img000001.jpg", "img000002.jpg", "img000010.jpg"]
-    assert s.attributes == {"BC": True, "CM": False, "OM": False, "SO": True, "IV": False, "OB": True,
-                            "SV": False, "LT": False, "LO": True}
+    assert s.attributes == {
+        "BC": True,
+        "CM": False,
+        "OM": False,
+        "SO": True,
+        "IV": False,
+        "OB": True,
+        "SV": False,
+        "LT": False,
+        "LO": True,
+    }
     report = check("uavdt", tmp_path, {"S0101": s})
     assert any("S0101 has 3 frames, official 1784" in p for p in report.problems)
 

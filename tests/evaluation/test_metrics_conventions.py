@@ -17,9 +17,7 @@ from bdtrack.evaluation.metrics import (
 )
 
 NAN = np.nan
-GT = np.array(
-    [[10, 10, 20, 20], [12, 12, 20, 20], [NAN] * 4, [0, 5, 20, 20], [30, 30, 0, 0], [14, 14, 20, 20]], float
-)
+GT = np.array([[10, 10, 20, 20], [12, 12, 20, 20], [NAN] * 4, [0, 5, 20, 20], [30, 30, 0, 0], [14, 14, 20, 20]], float)
 PRED = np.array(
     [[11, 11, 20, 20], [12, 12, 20, 20], [50, 50, 20, 20], [0, 5, 20, 20], [30, 30, 10, 10], [14, 14, 0, 0]], float
 )
@@ -135,8 +133,9 @@ def test_matches_got10k_package_on_random_sequences():
             gt[rng.choice(len(gt) - 1, 5, replace=False) + 1] = np.nan  # UAV123-style absent rows
         valid = ~np.isnan(gt).any(1)
         # Per-frame values are convention-free on valid frames.
-        np.testing.assert_allclose(iou(pred[valid], gt[valid]), metrics.rect_iou(pred[valid].copy(), gt[valid].copy()),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            iou(pred[valid], gt[valid]), metrics.rect_iou(pred[valid].copy(), gt[valid].copy()), rtol=1e-12, atol=1e-12
+        )
         np.testing.assert_allclose(center_error(pred[valid], gt[valid]), metrics.center_error(pred[valid], gt[valid]))
         # Curves: got10k's ExperimentUAV123 path (frame 1 = GT, NaN rows dropped) with _calc_curves.
         boxes = pred.copy()

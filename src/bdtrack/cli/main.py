@@ -20,6 +20,8 @@ _COMMAND_MODULES = [
     "bdtrack.cli.profile",
     "bdtrack.cli.demo",
     "bdtrack.cli.data",
+    "bdtrack.cli.eval",
+    "bdtrack.cli.analyze",
 ]
 
 

@@ -1,0 +1,155 @@
+"""``bdtrack eval --dataset NAME --root PATH``: one-pass evaluation of BDTrack or an OpenCV peer.
+
+Writes ``<seq>.txt``, ``<seq>_time.txt`` (and ``<seq>_exit.txt`` for BDTrack, ``<seq>_fallback.txt`` for
+OpenCV trackers) into ``--out`` (default ``results/<tracker>/<dataset>``), plus ``eval_run.json`` with
+what this call did. Score them with ``bdtrack analyze``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="run a tracker over a benchmark and write pytracking-style result files")
+    p.add_argument("--dataset", required=True, help="benchmark name (uav123, uav123_10fps, uavdt, dtb70, ...)")
+    p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
+    p.add_argument("--split", help="split or subset (default: the benchmark's first)")
+    p.add_argument(
+        "--tracker",
+        default="bdtrack",
+        help="bdtrack (default) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+    )
+    p.add_argument("--weights", help="BDTrack checkpoint (default: the bundled model, else an untrained network)")
+    p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
+    p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
+    p.add_argument("--exit-policy", default="dynamic", help="dynamic (default), full or fixed:k")
+    p.add_argument(
+        "-o",
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="TrackConfig override, e.g. -o search_factor=4.5 (repeatable)",
+    )
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
+    p.add_argument("--precision", help="network precision, passed to Tracker.from_weights (fp32, bf16, ...)")
+    p.add_argument("--backend", help="inference backend, passed to Tracker.from_weights when this build has one")
+    p.add_argument("--workers", type=int, default=1, help="worker processes, each with its own tracker (default 1)")
+    p.add_argument("--threads", type=int, help="torch/OpenCV threads per worker (default: cores / workers)")
+    p.add_argument("--out", help="results folder (default: results/<name>/<dataset>)")
+    p.add_argument("--name", help="tracker name in the default results path (default: bdtrack or opencv-NAME)")
+    p.add_argument("--shard", metavar="I/N", help="run part I of N (1-based) of the benchmark")
+    p.add_argument("--sequences", help="comma-separated sequence names to run (default: all)")
+    p.add_argument(
+        "--int-results",
+        action="store_true",
+        help="write pytracking/OSTrack results: tab-separated, truncated to integers",
+    )
+    p.add_argument("--overwrite", action="store_true", help="rerun sequences that already have results")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def tracker_spec(args: argparse.Namespace):
+    from bdtrack.evaluation.runner import TrackerSpec, from_weights_options, parse_tracker
+
+    kind, name = parse_tracker(args.tracker)
+    if kind == "opencv":
+        if args.weights:
+            raise ValueError(f"--weights {args.weights!r} given, but --tracker {args.tracker} has no weights")
+        return TrackerSpec(kind, name)
+    accepted = from_weights_options()
+    options = []
+    for key in ("precision", "backend"):
+        value = getattr(args, key)
+        if value is None:
+            continue
+        if key not in accepted:
+            raise ValueError(f"--{key} {value!r}: Tracker.from_weights of this build takes no {key!r} argument")
+        options.append((key, value))
+    if args.trust_pickle:
+        options.append(("trust_pickle", True))
+    overrides = (f"exit_policy={args.exit_policy}", *args.override)
+    return TrackerSpec("bdtrack", "", args.weights, tuple(overrides), args.device, args.model, tuple(options))
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from bdtrack.config import to_dict
+    from bdtrack.data.registry import get_dataset, resolve_root
+    from bdtrack.evaluation.runner import evaluate, parse_shard, shard
+    from bdtrack.utils.env import environment_info
+    from bdtrack.utils.io import atomic_write_text
+
+    if args.workers < 1:
+        raise ValueError(f"--workers {args.workers} must be at least 1")
+    spec = tracker_spec(args)
+    dataset = get_dataset(args.dataset)
+    root = resolve_root(dataset, args.root)
+    split = args.split if args.split is not None else dataset.splits[0]
+    sequences = dataset.load(root, split)
+    if args.sequences:
+        wanted = [s.strip() for s in args.sequences.split(",") if s.strip()]
+        unknown = sorted(set(wanted) - {s.name for s in sequences})
+        if unknown:
+            raise ValueError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
+        sequences = [s for s in sequences if s.name in set(wanted)]
+    suffix = ""
+    if args.shard:
+        i, n = parse_shard(args.shard)
+        sequences = shard(sequences, i, n)
+        suffix = f"_shard{i}of{n}"
+    out = Path(args.out) if args.out else Path("results") / (args.name or spec.label) / args.dataset
+    summary = evaluate(
+        sequences,
+        spec,
+        out,
+        dataset=args.dataset,
+        workers=args.workers,
+        threads=args.threads,
+        integer=args.int_results,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+    )
+    record = {
+        "command": "bdtrack eval",
+        "dataset": args.dataset,
+        "root": str(root),
+        "split": split,
+        "shard": args.shard,
+        "tracker_spec": to_dict(spec),
+        "int_results": args.int_results,
+        "workers": args.workers,
+        "environment": environment_info(),
+        **summary.as_dict(),
+    }
+    atomic_write_text(out / f"eval_run{suffix}.json", json.dumps(record, indent=2, default=str) + "\n")
+
+    print(
+        f"{spec.label} on {args.dataset}{' shard ' + args.shard if args.shard else ''}: "
+        f"{len(summary.done)} sequences run, {len(summary.skipped)} skipped (already done), "
+        f"{len(summary.failed)} failed; results in {out}"
+    )
+    if summary.done:
+        line = f"  {summary.frames} frames, {summary.fps:.1f} FPS (frames / tracker time, this run)"
+        exits = [o.mean_exit for o in summary.done if o.mean_exit is not None]
+        if exits:
+            frames = [o.frames - 1 for o in summary.done if o.mean_exit is not None]
+            mean = sum(e * f for e, f in zip(exits, frames, strict=True)) / max(sum(frames), 1)
+            line += f", mean executed blocks {mean:.2f}"
+        if spec.kind == "opencv":
+            line += f", {summary.fallbacks} frames kept the last box after an OpenCV failure"
+        print(line)
+        if spec.kind == "opencv":
+            for o in summary.done:
+                if o.fallbacks:
+                    print(f"  {o.name}: {o.fallbacks} of {o.frames - 1} tracked frames fell back to the last box")
+    if summary.failed:
+        print(f"{len(summary.failed)} sequence(s) failed:")
+        for o in summary.failed:
+            print(f"  {o.name}: {o.error}")
+        return 1
+    return 0

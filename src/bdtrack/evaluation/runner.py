@@ -1,0 +1,366 @@
+"""One-pass evaluation: run a tracker over every sequence of a benchmark and write its result files.
+
+The evaluator sees the ground truth, the tracker does not: a :class:`Job` carries the frame paths and the
+init box only. Each worker process builds its own tracker from a picklable :class:`TrackerSpec`. Only
+``initialize`` and ``track`` are timed, not image reading (as pytracking/OSTrack). Finished sequences
+are skipped on a rerun; a sequence that fails (an unreadable frame, a bad init box) is reported and the
+others finish.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
+from bdtrack.evaluation import results as rf
+
+log = logging.getLogger(__name__)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Trackers
+
+
+@dataclass(frozen=True)
+class TrackerSpec:
+    """What a worker builds: BDTrack from weights, or an OpenCV peer.
+
+    Attributes:
+        kind: ``bdtrack`` or ``opencv``.
+        name: OpenCV tracker name (``csrt``, ...) for ``opencv``.
+        weights: Checkpoint for ``bdtrack`` (None: the bundled model, else untrained).
+        track_overrides: ``key=value`` overrides of :class:`~bdtrack.config.TrackConfig`.
+        device: ``auto``, ``cpu``, ``cuda:N``.
+        model: Model preset used when the checkpoint carries no config.
+        options: Further keyword arguments of ``Tracker.from_weights`` (``precision``, ``backend``, ...);
+            only those it accepts may be given.
+    """
+
+    kind: str = "bdtrack"
+    name: str = ""
+    weights: str | None = None
+    track_overrides: tuple[str, ...] = ()
+    device: str = "auto"
+    model: str = "bdtrack_deit_tiny"
+    options: tuple[tuple[str, object], ...] = ()
+
+    @property
+    def label(self) -> str:
+        if self.kind == "opencv":
+            return f"opencv-{self.name}"
+        return "bdtrack" if not self.weights else f"bdtrack-{Path(self.weights).stem}"
+
+
+def parse_tracker(text: str) -> tuple[str, str]:
+    """``bdtrack`` → (bdtrack, ""); ``opencv:csrt`` → (opencv, csrt)."""
+    from bdtrack.evaluation.peers import PEER_NAMES
+
+    if text == "bdtrack":
+        return "bdtrack", ""
+    kind, _, name = text.partition(":")
+    if kind == "opencv" and name.lower() in PEER_NAMES:
+        return "opencv", name.lower()
+    raise ValueError(f"--tracker {text!r} is not bdtrack or opencv:NAME with NAME one of {', '.join(PEER_NAMES)}")
+
+
+def from_weights_options() -> set[str]:
+    """Keyword parameters of ``Tracker.from_weights`` in this build (e.g. ``precision``, ``backend``)."""
+    from bdtrack.tracking import Tracker
+
+    return set(inspect.signature(Tracker.from_weights).parameters) - {"cls", "weights", "config"}
+
+
+def build_tracker(spec: TrackerSpec):
+    """A fresh tracker with ``initialize(frame, box)`` and ``track(frame) -> TrackResult``."""
+    if spec.kind == "opencv":
+        from bdtrack.evaluation.peers import OpenCVTracker
+
+        return OpenCVTracker(spec.name)
+    if spec.kind != "bdtrack":
+        raise ValueError(f"tracker kind {spec.kind!r} is not bdtrack or opencv")
+    from bdtrack.config import TrackConfig, apply_overrides
+    from bdtrack.tracking import Tracker
+
+    config = apply_overrides(TrackConfig, TrackConfig(), list(spec.track_overrides))
+    options = dict(spec.options)
+    unknown = set(options) - from_weights_options()
+    if unknown:
+        raise ValueError(f"Tracker.from_weights of this build has no parameter(s) {', '.join(sorted(unknown))}")
+    return Tracker.from_weights(spec.weights, config, model=spec.model, device=spec.device, **options)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Jobs
+
+
+@dataclass(frozen=True)
+class Job:
+    """What the tracker may see of a sequence: its frames and the init box."""
+
+    name: str
+    frames: tuple[str, ...]
+    init_box: tuple[float, float, float, float]
+
+
+@dataclass
+class Outcome:
+    """What happened to one sequence."""
+
+    name: str
+    status: str  # done | skipped | failed
+    frames: int = 0
+    seconds: float = 0.0
+    fallbacks: int = 0
+    mean_exit: float | None = None
+    error: str = ""
+
+
+def make_job(seq: Sequence) -> Job:
+    """The tracker's view of a sequence; raises ValueError when it cannot be run."""
+    if len(seq.frames) == 0:
+        raise ValueError(f"sequence {seq.name!r} has no frames")
+    if len(seq.frames) < len(seq.boxes):
+        raise ValueError(f"sequence {seq.name!r} has {len(seq.frames)} frames but {len(seq.boxes)} boxes")
+    if not valid_boxes(seq.boxes[:1])[0]:
+        raise ValueError(f"sequence {seq.name!r}: first ground-truth box {tuple(seq.boxes[0])} cannot start a track")
+    return Job(seq.name, tuple(str(p) for p in seq.frames), tuple(float(v) for v in seq.boxes[0]))
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``i/n`` with 1 ≤ i ≤ n."""
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise ValueError(f"--shard {text!r} is not i/n (e.g. 1/4)") from None
+    if n < 1 or not 1 <= i <= n:
+        raise ValueError(f"--shard {text!r}: i must be in 1..n (parts are numbered from 1)")
+    return i, n
+
+
+def shard(sequences: list[Sequence], index: int, count: int) -> list[Sequence]:
+    """Part ``index`` (1-based) of ``count``: longest sequences first, each to the lightest part.
+
+    Deterministic for a given list, so ``n`` machines given ``1/n`` .. ``n/n`` cover every sequence once.
+    """
+    loads = [0] * count
+    parts: list[list[Sequence]] = [[] for _ in range(count)]
+    for seq in sorted(sequences, key=lambda s: (-len(s.boxes), s.name)):
+        k = min(range(count), key=lambda j: (loads[j], j))
+        parts[k].append(seq)
+        loads[k] += len(seq.boxes)
+    chosen = {s.name for s in parts[index - 1]}
+    return [s for s in sequences if s.name in chosen]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Running
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    import cv2
+
+    # What a bad sequence raises (unreadable frame, bad box, OpenCV or torch failure); anything else is a bug.
+    return (OSError, ValueError, RuntimeError, cv2.error)
+
+
+def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", integer: bool = False) -> Outcome:
+    """Tracks one sequence and writes its files; failures come back as a ``failed`` outcome."""
+    boxes: list[tuple[float, ...]] = []
+    times: list[float] = []
+    exits: list[int] = []
+    fallbacks: list[int] = []
+    try:
+        frame = read_frame(job.frames[0], job.name)
+        start = time.perf_counter()
+        tracker.initialize(frame, job.init_box)
+        times.append(time.perf_counter() - start)
+        boxes.append(job.init_box)
+        exits.append(0)
+        fallbacks.append(0)
+        for path in job.frames[1:]:
+            frame = read_frame(path, job.name)
+            start = time.perf_counter()
+            result = tracker.track(frame)
+            times.append(time.perf_counter() - start)
+            boxes.append(result.box)
+            exits.append(int(result.exit_layer))
+            fallbacks.append(int(kind == "opencv" and result.score == 0.0))
+        rf.write_sequence(
+            out_dir,
+            job.name,
+            np.asarray(boxes),
+            times,
+            exits=exits if kind == "bdtrack" else None,
+            fallbacks=fallbacks if kind == "opencv" else None,
+            integer=integer,
+        )
+    except _errors() as err:
+        log.error("sequence %s failed: %s", job.name, err)
+        return Outcome(job.name, "failed", len(boxes), float(sum(times)), int(sum(fallbacks)), error=str(err))
+    mean_exit = float(np.mean(exits[1:])) if kind == "bdtrack" and len(exits) > 1 else None
+    return Outcome(job.name, "done", len(boxes), float(sum(times)), int(sum(fallbacks)), mean_exit)
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(spec: TrackerSpec, threads: int, out_dir: str, integer: bool, log_level: int) -> None:
+    import cv2
+    import torch
+
+    logging.basicConfig(level=log_level, format="%(levelname)s %(name)s[%(process)d]: %(message)s")
+    torch.set_num_threads(threads)
+    cv2.setNumThreads(threads)
+    _WORKER.update(spec=spec, out_dir=Path(out_dir), integer=integer, tracker=None)
+
+
+def _worker_run(job: Job) -> Outcome:
+    if _WORKER["tracker"] is None:
+        _WORKER["tracker"] = build_tracker(_WORKER["spec"])
+    return run_sequence(_WORKER["tracker"], job, _WORKER["out_dir"], _WORKER["spec"].kind, _WORKER["integer"])
+
+
+@dataclass
+class RunSummary:
+    """The outcome of one ``evaluate`` call (written to ``eval_run*.json``)."""
+
+    tracker: str
+    dataset: str
+    out_dir: str
+    outcomes: list[Outcome] = field(default_factory=list)
+    wall_seconds: float = 0.0
+
+    def _by(self, status: str) -> list[Outcome]:
+        return [o for o in self.outcomes if o.status == status]
+
+    @property
+    def done(self) -> list[Outcome]:
+        return self._by("done")
+
+    @property
+    def skipped(self) -> list[Outcome]:
+        return self._by("skipped")
+
+    @property
+    def failed(self) -> list[Outcome]:
+        return self._by("failed")
+
+    @property
+    def frames(self) -> int:
+        return sum(o.frames for o in self.done)
+
+    @property
+    def fps(self) -> float:
+        seconds = sum(o.seconds for o in self.done)
+        return self.frames / seconds if seconds > 0 else math.nan
+
+    @property
+    def fallbacks(self) -> int:
+        return sum(o.fallbacks for o in self.done)
+
+    def as_dict(self) -> dict:
+        return {
+            "tracker": self.tracker,
+            "dataset": self.dataset,
+            "out_dir": self.out_dir,
+            "wall_seconds": self.wall_seconds,
+            "done": len(self.done),
+            "skipped": len(self.skipped),
+            "failed": [{"name": o.name, "error": o.error} for o in self.failed],
+            "frames": self.frames,
+            "fps_frames_over_time": self.fps,
+            "fallbacks": self.fallbacks,
+            "sequences": [asdict(o) for o in self.outcomes],
+        }
+
+
+def default_threads(workers: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
+
+
+def evaluate(
+    sequences: Iterable[Sequence],
+    spec: TrackerSpec,
+    out_dir: str | Path,
+    *,
+    dataset: str = "",
+    workers: int = 1,
+    threads: int | None = None,
+    integer: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> RunSummary:
+    """Runs ``spec``'s tracker over ``sequences`` and writes ``<seq>.txt``/``<seq>_time.txt`` etc. to ``out_dir``.
+
+    Args:
+        sequences: The benchmark (or one shard of it).
+        spec: The tracker to build (once per worker).
+        out_dir: The results folder of this tracker on this dataset.
+        dataset: Dataset name for the summary.
+        workers: Worker processes; 1 runs in this process.
+        threads: Torch/OpenCV threads per worker (default: CPU cores / workers; with one worker the
+            libraries' own default is kept).
+        integer: Write pytracking/OSTrack tab-separated truncated integers instead of comma floats.
+        overwrite: Rerun sequences that already have results.
+        progress: Show a tqdm bar.
+    """
+    from tqdm import tqdm
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = RunSummary(spec.label, dataset, str(out_dir))
+    jobs: list[Job] = []
+    for seq in sequences:
+        if not overwrite and rf.is_done(out_dir, seq.name):
+            summary.outcomes.append(Outcome(seq.name, "skipped", len(seq.boxes)))
+            continue
+        try:
+            jobs.append(make_job(seq))
+        except ValueError as err:
+            log.error("%s", err)
+            summary.outcomes.append(Outcome(seq.name, "failed", error=str(err)))
+    if summary.skipped:
+        log.info("%d sequences already have results in %s; skipped", len(summary.skipped), out_dir)
+    jobs.sort(key=lambda j: -len(j.frames))  # longest first balances the workers
+    start = time.perf_counter()
+    if jobs:
+        tracker = build_tracker(spec)  # also checks the spec before any worker starts
+        bar = tqdm(total=len(jobs), desc=f"{spec.label} {dataset}".strip(), unit="seq", disable=not progress)
+        for outcome in _outcomes(tracker, jobs, spec, out_dir, workers, threads, integer):
+            summary.outcomes.append(outcome)
+            bar.update(1)
+            bar.set_postfix(failed=len(summary.failed), fps=f"{summary.fps:.1f}")
+        bar.close()
+    summary.wall_seconds = time.perf_counter() - start
+    return summary
+
+
+def _outcomes(
+    tracker, jobs: list[Job], spec: TrackerSpec, out_dir: Path, workers: int, threads: int | None, integer: bool
+) -> Iterator[Outcome]:
+    if workers <= 1 or len(jobs) == 1:
+        if threads:
+            import cv2
+            import torch
+
+            torch.set_num_threads(threads)
+            cv2.setNumThreads(threads)
+        for job in jobs:
+            yield run_sequence(tracker, job, out_dir, spec.kind, integer)
+        return
+    del tracker  # each worker builds its own
+    ctx = mp.get_context("spawn")  # no fork of a process that holds torch threads
+    n = min(workers, len(jobs))
+    init = (spec, threads or default_threads(n), str(out_dir), integer, logging.getLogger().getEffectiveLevel())
+    with ctx.Pool(n, initializer=_worker_init, initargs=init) as pool:
+        yield from pool.imap_unordered(_worker_run, jobs)

@@ -1,0 +1,258 @@
+"""The runner end to end on a tiny UAV123-layout benchmark: files, reruns, failures, shards, CLI, analysis."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+import numpy as np
+import pytest
+from tests.evaluation.eval_layouts import moving_square_benchmark
+
+from bdtrack.evaluation.benchmarks import BENCHMARKS
+from bdtrack.evaluation.runner import Job, TrackerSpec, evaluate, make_job, parse_shard, run_sequence, shard
+
+
+def cli(module: str, argv: list[str]) -> int:
+    """Runs one of our subcommands through its own parser, as ``bdtrack`` does."""
+    parser = argparse.ArgumentParser(prog="bdtrack")
+    importlib.import_module(module).add_parser(parser.add_subparsers())
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+@pytest.fixture
+def bench(tmp_path):
+    root = tmp_path / "bench"
+    gt = moving_square_benchmark(root, n=20)
+    return root, gt
+
+
+def uav123(root):
+    return BENCHMARKS["uav123"].load(root, "UAV123")
+
+
+def lines(path):
+    return path.read_text().splitlines()
+
+
+def test_opencv_peer_writes_pytracking_files(tmp_path, bench):
+    root, gt = bench
+    out = tmp_path / "res" / "opencv-kcf" / "uav123"
+    summary = evaluate(uav123(root), TrackerSpec("opencv", "kcf"), out, dataset="uav123", progress=False)
+    assert [o.status for o in summary.outcomes] == ["done", "done"] and summary.frames == 40
+    for name, boxes in gt.items():
+        rows = lines(out / f"{name}.txt")
+        assert len(rows) == 20 and rows[0] == ",".join(f"{v:g}" for v in boxes[0])  # frame 1 = init box
+        times = np.loadtxt(out / f"{name}_time.txt")
+        assert times.shape == (20,) and (times > 0).all() and times.sum() < 5
+        assert np.loadtxt(out / f"{name}_fallback.txt").shape == (20,)
+        assert not (out / f"{name}_exit.txt").exists()
+    assert summary.fps > 10
+
+
+def test_rerun_skips_finished_sequences(tmp_path, bench):
+    root, _ = bench
+    out = tmp_path / "res"
+    evaluate(uav123(root), TrackerSpec("opencv", "mosse"), out, progress=False)
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    again = evaluate(uav123(root), TrackerSpec("opencv", "mosse"), out, progress=False)
+    assert [o.status for o in again.outcomes] == ["skipped", "skipped"]
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    (out / "square_b.txt").unlink()  # an unfinished sequence runs again
+    third = evaluate(uav123(root), TrackerSpec("opencv", "mosse"), out, progress=False)
+    assert {o.name: o.status for o in third.outcomes} == {"square_a": "skipped", "square_b": "done"}
+
+
+def test_corrupted_frame_fails_one_sequence_and_the_other_finishes(tmp_path, bench, capsys):
+    root, _ = bench
+    bad = root / "data_seq/UAV123/square_b/000007.jpg"
+    bad.write_bytes(b"not a jpeg")
+    out = tmp_path / "res"
+    summary = evaluate(uav123(root), TrackerSpec("opencv", "kcf"), out, progress=False)
+    status = {o.name: o for o in summary.outcomes}
+    assert status["square_a"].status == "done" and (out / "square_a.txt").is_file()
+    assert status["square_b"].status == "failed" and not (out / "square_b.txt").exists()
+    assert "000007.jpg in sequence square_b cannot be decoded" in status["square_b"].error
+    rc = cli(
+        "bdtrack.cli.eval",
+        [
+            "eval",
+            "--dataset",
+            "uav123",
+            "--root",
+            str(root),
+            "--tracker",
+            "opencv:kcf",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+    )
+    assert rc == 1
+    printed = capsys.readouterr().out
+    assert "1 skipped" in printed and "1 sequence(s) failed" in printed and "square_b: frame 000007.jpg" in printed
+    record = json.loads((out / "eval_run.json").read_text())
+    assert record["failed"][0]["name"] == "square_b" and record["skipped"] == 1
+
+
+def test_sequences_that_cannot_start_are_reported(tmp_path, bench):
+    root, _ = bench
+    seqs = uav123(root)
+    seqs[0].boxes[0] = np.nan
+    seqs[1].frames = seqs[1].frames[:5]
+    summary = evaluate(seqs, TrackerSpec("opencv", "kcf"), tmp_path / "res", progress=False)
+    errors = {o.name: o.error for o in summary.failed}
+    assert "first ground-truth box" in errors["square_a"] and "5 frames but 20 boxes" in errors["square_b"]
+
+
+class RecordingTracker:
+    """A tracker that records what the runner hands it."""
+
+    def __init__(self):
+        self.init_box, self.calls = None, []
+
+    def initialize(self, frame, box):
+        self.init_box = box
+
+    def track(self, frame):
+        from bdtrack.tracking import TrackResult
+
+        self.calls.append(frame.shape)
+        return TrackResult(self.init_box, 1.0, 0)
+
+
+def test_tracker_sees_frames_and_the_init_box_only(tmp_path, bench):
+    root, gt = bench
+    seq = uav123(root)[0]
+    job = make_job(seq)
+    assert set(vars(job)) == {"name", "frames", "init_box"} and job.init_box == tuple(gt[seq.name][0])
+    tracker = RecordingTracker()
+    outcome = run_sequence(tracker, job, tmp_path, kind="other")
+    assert outcome.status == "done" and tracker.init_box == job.init_box
+    assert tracker.calls == [(120, 160, 3)] * 19
+
+
+def test_int_results_are_truncated_and_tab_separated(tmp_path):
+    frames_dir = tmp_path / "f"
+    moving_square_benchmark(frames_dir, names=("s",), n=3)
+    frames = tuple(str(frames_dir / f"data_seq/UAV123/s/{i:06d}.jpg") for i in (1, 2, 3))
+    job = Job("s", frames, (10.9, 20.5, 30.99, 40.0))
+    run_sequence(RecordingTracker(), job, tmp_path / "res", kind="other", integer=True)
+    assert lines(tmp_path / "res/s.txt") == ["10\t20\t30\t40"] * 3
+
+
+def test_shards_partition_the_benchmark(bench):
+    root, _ = bench
+    more = uav123(root)
+    for extra in range(5):
+        clone = uav123(root)[extra % 2]
+        clone.name = f"extra{extra}"
+        clone.boxes = clone.boxes[: 3 + extra]
+        more.append(clone)
+    names = [s.name for s in more]
+    for n in (1, 2, 3, 4):
+        parts = [[s.name for s in shard(more, i, n)] for i in range(1, n + 1)]
+        flat = [x for p in parts for x in p]
+        assert sorted(flat) == sorted(names) and len(flat) == len(set(flat))
+        assert parts == [[s.name for s in shard(more, i, n)] for i in range(1, n + 1)]  # deterministic
+    assert parse_shard("2/4") == (2, 4)
+    for bad in ("0/4", "5/4", "1-4", "a/b"):
+        with pytest.raises(ValueError, match="--shard"):
+            parse_shard(bad)
+
+
+def test_two_workers_give_the_same_results_as_one(tmp_path, bench):
+    root, _ = bench
+    one = evaluate(uav123(root), TrackerSpec("opencv", "medianflow"), tmp_path / "one", progress=False)
+    two = evaluate(
+        uav123(root), TrackerSpec("opencv", "medianflow"), tmp_path / "two", workers=2, threads=1, progress=False
+    )
+    assert len(one.done) == len(two.done) == 2
+    for name in ("square_a", "square_b"):
+        assert lines(tmp_path / "one" / f"{name}.txt") == lines(tmp_path / "two" / f"{name}.txt")
+
+
+def test_bdtrack_and_peers_end_to_end_with_analysis(tmp_path, capsys):
+    """BDTrack (untrained: frames kept tiny) and CSRT through the CLI, then bdtrack analyze."""
+    import torch
+
+    torch.set_num_threads(1)
+    root = tmp_path / "bench"
+    moving_square_benchmark(root, n=6)
+    results = tmp_path / "results"
+    rc = cli(
+        "bdtrack.cli.eval",
+        [
+            "eval",
+            "--dataset",
+            "uav123",
+            "--root",
+            str(root),
+            "--device",
+            "cpu",
+            "--threads",
+            "1",
+            "--out",
+            str(results / "bdtrack" / "uav123"),
+            "--no-progress",
+        ],
+    )
+    assert rc == 0
+    exits = np.loadtxt(results / "bdtrack/uav123/square_a_exit.txt")
+    assert exits[0] == 0 and ((exits[1:] >= 7) & (exits[1:] <= 12)).all()  # n_enf = 7 blocks at least
+    assert "mean executed blocks" in capsys.readouterr().out
+    assert (
+        cli(
+            "bdtrack.cli.eval",
+            [
+                "eval",
+                "--dataset",
+                "uav123",
+                "--root",
+                str(root),
+                "--tracker",
+                "opencv:csrt",
+                "--out",
+                str(results / "opencv-csrt" / "uav123"),
+                "--int-results",
+                "--no-progress",
+            ],
+        )
+        == 0
+    )
+    out = tmp_path / "analysis"
+    assert (
+        cli(
+            "bdtrack.cli.analyze",
+            [
+                "analyze",
+                str(results),
+                "--dataset",
+                "uav123",
+                "--root",
+                str(root),
+                "--out",
+                str(out),
+                "--cle-sequence",
+                "square_b",
+            ],
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "Convention: bdtrack" in printed and "| bdtrack |" in printed and "| opencv-csrt |" in printed
+    scores = json.loads((out / "scores.json").read_text())
+    for tracker in ("bdtrack", "opencv-csrt"):
+        overall = scores[tracker]["uav123"]["overall"]
+        assert 0 <= overall["auc"] <= 20 / 21 and 0 <= overall["precision_20"] <= 1
+        assert overall["sequences"] == 2 and overall["frames"] == 12
+    assert scores["opencv-csrt"]["uav123"]["overall"]["auc"] > 0.5  # CSRT follows the square
+    assert scores["bdtrack"]["uav123"]["exits"]["frames"] == 10
+    assert scores["opencv-csrt"]["uav123"]["speed"]["fps"] > 0
+    assert set(scores["opencv-csrt"]["uav123"]["attributes"]) == {"SV", "FM", "CM", "MB"}
+    for png in ("uav123_success.png", "uav123_precision.png", "uav123_MB_success.png", "uav123_cle_square_b.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    tex = (out / "table.tex").read_text()
+    assert "\\multicolumn{2}{c}{UAV123}" in tex and "opencv-csrt" in tex
