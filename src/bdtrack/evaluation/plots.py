@@ -1,0 +1,104 @@
+"""OPE plots as PNG files (matplotlib, Agg backend): success and precision curves, centre error per frame.
+
+Legends follow pytracking: ``Name [xx.x]`` in percent, AUC for success plots and P@20 for precision
+plots, curves sorted by that number. Titles follow the MATLAB kits: "Success plots of OPE on UAV123",
+"… – FM (28)" for an attribute subset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from bdtrack.evaluation.metrics import PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS, Summary
+from bdtrack.utils.io import atomic_path
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
+    return path
+
+
+def tracker_colors(names: list[str]) -> dict[str, str]:
+    """One fixed colour per tracker, so a tracker looks the same in every plot of a report."""
+    return {name: f"C{i % 10}" for i, name in enumerate(names)}
+
+
+def plot_curves(
+    curves: Mapping[str, Summary], kind: str, title: str, path: str | Path, colors: Mapping[str, str] | None = None
+) -> Path:
+    """Success (``kind="success"``) or precision (``"precision"``) curves of several trackers in one PNG."""
+    plt = _pyplot()
+    if kind == "success":
+        x, key, score, xlabel, ylabel = SUCCESS_THRESHOLDS, "success", "auc", "Overlap threshold", "Success rate"
+    elif kind == "precision":
+        x, key, score, xlabel, ylabel = (
+            PRECISION_THRESHOLDS,
+            "precision",
+            "precision_20",
+            "Location error threshold (pixels)",
+            "Precision",
+        )
+    else:
+        raise ValueError(f"plot kind {kind!r} is not success or precision")
+    fig, ax = plt.subplots(figsize=(5.2, 4.2))
+    ranked = sorted(curves.items(), key=lambda kv: -getattr(kv[1], score))
+    for i, (name, summary) in enumerate(ranked):
+        ax.plot(
+            x,
+            getattr(summary, key),
+            linewidth=2 if i == 0 else 1.4,
+            linestyle="-" if i < 10 else "--",
+            label=f"{name} [{100 * getattr(summary, score):.1f}]",
+        )
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(0, 1.0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower left" if kind == "success" else "lower right", fontsize=8)
+    try:
+        return _save(fig, Path(path))
+    finally:
+        plt.close(fig)
+
+
+def plot_center_error(
+    errors: Mapping[str, np.ndarray],
+    sequence: str,
+    path: str | Path,
+    threshold: float = 20.0,
+    colors: Mapping[str, str] | None = None,
+) -> Path:
+    """Centre location error per frame of each tracker on one sequence (gaps where the GT is invalid)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 3.2))
+    colors = colors or tracker_colors(list(errors))
+    for name, err in errors.items():
+        err = np.asarray(err, dtype=np.float64)
+        ax.plot(np.arange(1, len(err) + 1), err, color=colors.get(name), linewidth=1.2, label=name)
+    ax.axhline(threshold, color="gray", linestyle=":", linewidth=1, label=f"{threshold:g} px")
+    ax.set_xlabel("Frame")
+    ax.set_ylabel("Centre location error (pixels)")
+    ax.set_title(f"Centre location error on {sequence}")
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    try:
+        return _save(fig, Path(path))
+    finally:
+        plt.close(fig)
