@@ -11,7 +11,16 @@ import pytest
 from tests.evaluation.eval_layouts import moving_square_benchmark
 
 from bdtrack.evaluation.benchmarks import BENCHMARKS
-from bdtrack.evaluation.runner import Job, TrackerSpec, evaluate, make_job, parse_shard, run_sequence, shard
+from bdtrack.evaluation.runner import (
+    Job,
+    TrackerSpec,
+    build_tracker,
+    evaluate,
+    make_job,
+    parse_shard,
+    run_sequence,
+    shard,
+)
 
 
 def cli(module: str, argv: list[str]) -> int:
@@ -256,3 +265,32 @@ def test_bdtrack_and_peers_end_to_end_with_analysis(tmp_path, capsys):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     tex = (out / "table.tex").read_text()
     assert "\\multicolumn{2}{c}{UAV123}" in tex and "opencv-csrt" in tex
+
+
+def test_backend_and_precision_pass_through_to_from_weights():
+    parser = argparse.ArgumentParser()
+    importlib.import_module("bdtrack.cli.eval").add_parser(parser.add_subparsers())
+    args = parser.parse_args(
+        [
+            "eval",
+            "--dataset",
+            "uav123",
+            "--backend",
+            "torch",
+            "--precision",
+            "fp32",
+            "--exit-policy",
+            "full",
+            "-o",
+            "search_factor=4.5",
+        ]
+    )
+    from bdtrack.cli.eval import tracker_spec
+
+    spec = tracker_spec(args)
+    assert dict(spec.options) == {"backend": "torch", "precision": "fp32"}
+    assert spec.track_overrides == ("exit_policy=full", "search_factor=4.5")
+    with pytest.raises(ValueError, match="has no parameter\\(s\\) nonsense"):
+        build_tracker(TrackerSpec(options=(("nonsense", 1),)))
+    with pytest.raises(ValueError, match="has no weights"):
+        tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]))

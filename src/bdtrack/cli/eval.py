@@ -35,6 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
     p.add_argument("--precision", help="network precision, passed to Tracker.from_weights (fp32, bf16, ...)")
     p.add_argument("--backend", help="inference backend, passed to Tracker.from_weights when this build has one")
+    p.add_argument("--export-dir", help="where an exported backend keeps its files (passed to Tracker.from_weights)")
     p.add_argument("--workers", type=int, default=1, help="worker processes, each with its own tracker (default 1)")
     p.add_argument("--threads", type=int, help="torch/OpenCV threads per worker (default: cores / workers)")
     p.add_argument("--out", help="results folder (default: results/<name>/<dataset>)")
@@ -61,12 +62,13 @@ def tracker_spec(args: argparse.Namespace):
         return TrackerSpec(kind, name)
     accepted = from_weights_options()
     options = []
-    for key in ("precision", "backend"):
+    for key in ("precision", "backend", "export_dir"):
         value = getattr(args, key)
         if value is None:
             continue
         if key not in accepted:
-            raise ValueError(f"--{key} {value!r}: Tracker.from_weights of this build takes no {key!r} argument")
+            flag = "--" + key.replace("_", "-")
+            raise ValueError(f"{flag} {value!r}: Tracker.from_weights of this build takes no {key!r} argument")
         options.append((key, value))
     if args.trust_pickle:
         options.append(("trust_pickle", True))

@@ -1,0 +1,8 @@
+"""Evaluation: benchmark loaders, the one-pass runner, OpenCV peers, metrics under the field's conventions,
+reports and plots. See ``docs/evaluation.md``.
+
+Modules: :mod:`~bdtrack.evaluation.benchmarks` (``BENCHMARKS``), :mod:`~bdtrack.evaluation.runner`
+(``evaluate``), :mod:`~bdtrack.evaluation.peers` (``OpenCVTracker``), :mod:`~bdtrack.evaluation.metrics`
+(``score_sequence``, ``summarize``, ``CONVENTIONS``), :mod:`~bdtrack.evaluation.results` (result files),
+:mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`.
+"""
