@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_text(out / f"eval_run{suffix}.json", json.dumps(record, indent=2, default=str) + "\n")
 
     print(
-        f"{spec.label} on {args.dataset}{' shard ' + args.shard if args.shard else ''}: "
+        f"{args.name or spec.label} on {args.dataset}{' shard ' + args.shard if args.shard else ''}: "
         f"{len(summary.done)} sequences run, {len(summary.skipped)} skipped (already done), "
         f"{len(summary.failed)} failed; results in {out}"
     )

@@ -335,6 +335,8 @@ def evaluate(
     start = time.perf_counter()
     if jobs:
         tracker = build_tracker(spec)  # also checks the spec before any worker starts
+        if workers > 1 and len(jobs) > 1:
+            tracker = None  # each worker builds its own; free this one (and its device memory)
         bar = tqdm(total=len(jobs), desc=f"{spec.label} {dataset}".strip(), unit="seq", disable=not progress)
         for outcome in _outcomes(tracker, jobs, spec, out_dir, workers, threads, integer):
             summary.outcomes.append(outcome)
@@ -358,7 +360,6 @@ def _outcomes(
         for job in jobs:
             yield run_sequence(tracker, job, out_dir, spec.kind, integer)
         return
-    del tracker  # each worker builds its own
     ctx = mp.get_context("spawn")  # no fork of a process that holds torch threads
     n = min(workers, len(jobs))
     init = (spec, threads or default_threads(n), str(out_dir), integer, logging.getLogger().getEffectiveLevel())
