@@ -51,7 +51,8 @@ def _assert_same(a: dict, b: dict) -> None:
 @pytest.fixture(scope="module")
 def straight(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     # drop_path > 0: the steps draw from the global torch generator, whose state the checkpoint restores.
-    cfg = tiny_run(model={"drop_path": 0.1}, deterministic=True, mbrv=True, epochs=2)
+    # Bit-exact resuming needs the same thread count (float sums are split by thread): set it.
+    cfg = tiny_run(model={"drop_path": 0.1}, deterministic=True, mbrv=True, epochs=2, threads=1)
     run_dir = tmp_path_factory.mktemp("straight")
     _run(cfg, run_dir)
     return cfg, run_dir, _final(run_dir)

@@ -95,11 +95,10 @@ class BDTrackActor:
     Args:
         cfg: The training config (loss weights, MBRV, τ, DEEM start).
         model_cfg: The model config (feature-map size, whether gates exist).
-        world_size: Processes the global batch is split over.
+        world_size / rank: Processes the global batch is split over, and this one.
         reduce_sum: Sums a tensor over processes (identity in one process); used for the number of
             positives that normalises the focal loss over the global batch.
-        blur: ``blur(images, generator) -> images`` on a [0, 1] batch; default
-            :func:`bdtrack.data.blur.random_motion_blur`.
+        blur: ``blur(images, generator) -> images`` on a [0, 1] batch; default :meth:`motion_blur`.
     """
 
     def __init__(
@@ -109,18 +108,32 @@ class BDTrackActor:
         world_size: int = 1,
         reduce_sum: Callable[[torch.Tensor], torch.Tensor] = _identity,
         blur: Callable[..., torch.Tensor] | None = None,
+        rank: int = 0,
     ) -> None:
         self.cfg = cfg
         self.model_cfg = model_cfg
         self.world_size = world_size
+        self.rank = rank
         self.reduce_sum = reduce_sum
         self.normalize = ImageNormalize()
-        if blur is None and cfg.mbrv:
-            from bdtrack.data.blur import random_motion_blur
-
-            blur = random_motion_blur
-        self.blur = blur
+        self.blur = blur if blur is not None else self.motion_blur
         self.deem_active = model_cfg.deem and cfg.deem_start_epoch == 0
+
+    def motion_blur(self, images: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """m(Z) of :mod:`bdtrack.data.blur`, a fresh kernel per sample, the same for any process count.
+
+        In one process: ``random_motion_blur``. With W processes the kernels are drawn for the whole
+        global batch from the (shared) step generator and this process keeps rows rank, rank + W, …,
+        the global rows its local samples are (:class:`bdtrack.data.sampler.EpochSampler`).
+        """
+        from bdtrack.data.blur import motion_blur, random_motion_blur, sample_blur_params
+
+        if self.world_size == 1:
+            return random_motion_blur(images, generator)
+        n = images.shape[0]
+        lengths, angles, kinds = sample_blur_params(n * self.world_size, generator)
+        rows = slice(self.rank, n * self.world_size, self.world_size)
+        return motion_blur(images, lengths[rows], angles[rows], kinds[rows])
 
     def begin_epoch(self, epoch: int) -> None:
         """DEEM routes the samples (and L_spar counts) from ``train.deem_start_epoch`` on."""
@@ -148,7 +161,6 @@ class BDTrackActor:
             )
         inputs = {"template": self.normalize(template), "search": self.normalize(search)}
         if self.cfg.mbrv:
-            assert self.blur is not None
             inputs["template_blurred"] = self.normalize(self.blur(template, generator=generator))
         return inputs
 

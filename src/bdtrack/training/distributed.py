@@ -127,6 +127,23 @@ def broadcast_object(obj: object, src: int = 0) -> object:
     return box[0]
 
 
+class _AllReduceSum(torch.autograd.Function):
+    """Sum over processes whose backward sums the gradients over processes (each process's loss uses
+    the global sum, so the gradient with respect to its local part is the sum of all those losses')."""
+
+    @staticmethod
+    def forward(ctx: object, t: torch.Tensor) -> torch.Tensor:
+        out = t.clone()
+        dist.all_reduce(out, op=dist.ReduceOp.SUM)
+        return out
+
+    @staticmethod
+    def backward(ctx: object, grad: torch.Tensor) -> torch.Tensor:
+        out = grad.clone()
+        dist.all_reduce(out, op=dist.ReduceOp.SUM)
+        return out
+
+
 class GlobalBatchNorm2d(nn.BatchNorm2d):
     """BatchNorm2d whose training statistics come from the batches of all processes.
 
@@ -138,13 +155,11 @@ class GlobalBatchNorm2d(nn.BatchNorm2d):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not (self.training and dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1):
             return super().forward(x)
-        from torch.distributed.nn.functional import all_reduce
-
         c = x.shape[1]
         xf = x.float()
         count = xf.new_full((1,), xf.numel() / c)
         packed = torch.cat([xf.sum(dim=(0, 2, 3)), (xf * xf).sum(dim=(0, 2, 3)), count])
-        packed = all_reduce(packed)
+        packed = _AllReduceSum.apply(packed)
         n = packed[-1]
         mean = packed[:c] / n
         var = (packed[c : 2 * c] / n - mean * mean).clamp_min(0)

@@ -7,7 +7,8 @@ epoch) and :meth:`Trainer.train` the epochs. Logging and checkpointing are :clas
 (:mod:`bdtrack.training.hooks`).
 
 Randomness that the step itself draws (the MBRV blur kernels) comes from a generator seeded by
-(``train.seed``, global step, rank), so it does not depend on where a run was resumed.
+(``train.seed``, global step), the same in every process, so it depends neither on where a run was
+resumed nor on how many processes share the global batch.
 """
 
 from __future__ import annotations
@@ -54,10 +55,10 @@ class HookBase:
     def after_step(self) -> None: ...
 
 
-def step_generator(seed: int, global_step: int, rank: int, device: torch.device) -> torch.Generator:
-    """The generator of the randomness drawn inside one step, independent of resume points."""
+def step_generator(seed: int, global_step: int) -> torch.Generator:
+    """The (CPU) generator of the randomness drawn inside one step."""
     g = torch.Generator(device="cpu")
-    g.manual_seed((seed * 1_000_003 + global_step * 7919 + rank) % (2**63 - 1))
+    g.manual_seed((seed * 1_000_003 + global_step * 7919) % (2**63 - 1))
     return g
 
 
@@ -122,7 +123,7 @@ class Trainer:
         """One optimisation step on this process's part of the global batch; returns detached stats."""
         cfg = self.cfg.train
         self.model.train()
-        gen = step_generator(cfg.seed, self.global_step, self.dist.rank, self.device) if cfg.mbrv else None
+        gen = step_generator(cfg.seed, self.global_step) if cfg.mbrv else None
         inputs = self.actor.prepare(batch, self.device, gen)
         with autocast(cfg.amp, self.device):
             outputs = self.actor.forward(self.model, inputs)

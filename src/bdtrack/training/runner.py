@@ -40,7 +40,7 @@ from bdtrack.training.checkpoint import (
 from bdtrack.training.config import RunConfig
 from bdtrack.training.hooks import CheckpointHook, MetricsHook, truncate_metrics
 from bdtrack.training.loop import BatchSource, HookBase, Trainer
-from bdtrack.training.optim import build_optimizer, build_scaler, build_scheduler
+from bdtrack.training.optim import autocast_dtype, build_optimizer, build_scaler, build_scheduler
 from bdtrack.utils.io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -105,6 +105,14 @@ def load_pretrained(net: BDTrackNet, path: str | Path) -> None:
     from bdtrack.models.pretrained import load_pretrained_backbone
 
     report = load_pretrained_backbone(net, path)
+    if not any(k.startswith("blocks.") for k in report.loaded):
+        raise ValueError(
+            f"--pretrained {str(path)!r} holds no weights of the backbone's blocks "
+            f"(unexpected keys: {report.unexpected[:6]})"
+        )
+    missing = [k for k in report.missing if k not in ("pos_embed_z", "pos_embed_x")]
+    if missing:
+        log.warning("pretrained %s lacks %d backbone tensors: %s", path, len(missing), missing[:6])
     log.info(
         "pretrained backbone from %s: %d tensors loaded, %d missing %s, %d unexpected %s",
         path,
@@ -204,8 +212,10 @@ def train_run(
     info = dist_utils.init_distributed(tc.device)
     if tc.batch_size % info.world_size:
         raise ConfigError(f"train.batch_size={tc.batch_size} is not divisible by the {info.world_size} processes")
+    threads_before = torch.get_num_threads()
     if tc.threads:
         torch.set_num_threads(tc.threads)
+    autocast_dtype(tc.amp, info.device)  # fp16 without CUDA fails here, before anything is written
     if tc.pretrained and tc.init_from:
         raise ConfigError("train.pretrained and train.init_from exclude each other: init_from has a trained backbone")
 
@@ -261,7 +271,9 @@ def train_run(
                 log.info("dropped %d metric records written after the checkpoint", dropped)
     dist_utils.barrier()
 
-    actor = BDTrackActor(tc, cfg.model, world_size=info.world_size, reduce_sum=dist_utils.all_reduce_sum)
+    actor = BDTrackActor(
+        tc, cfg.model, world_size=info.world_size, reduce_sum=dist_utils.all_reduce_sum, rank=info.rank
+    )
     hooks: list[HookBase] = [
         MetricsHook(run_dir, tc.log_every_steps, tc.tensorboard, tc.progress),
         CheckpointHook(
@@ -286,7 +298,10 @@ def train_run(
     else:
         seed_everything(tc.seed + info.rank)
 
-    trainer.train()
+    try:
+        trainer.train()
+    finally:
+        torch.set_num_threads(threads_before)
     ckpt_hook = hooks[1]
     assert isinstance(ckpt_hook, CheckpointHook)
     last = ckpt_hook.last_saved or (latest_checkpoint(run_dir) if info.is_main else None)
