@@ -22,6 +22,8 @@ _COMMAND_MODULES = [
     "bdtrack.cli.data",
     "bdtrack.cli.eval",
     "bdtrack.cli.analyze",
+    "bdtrack.cli.train",
+    "bdtrack.cli.export_weights",
 ]
 
 
