@@ -111,7 +111,7 @@ def test_init_from_and_pretrained(config: Path, tmp_path: Path) -> None:
 
 
 def test_bf16_autocast_step(config: Path, tmp_path: Path) -> None:
-    assert main(["train", str(config), "--out", str(tmp_path / "r"), "train.amp=bf16"]) == 0
+    assert main(["train", str(config), "--out", str(tmp_path / "r"), "train.amp=bf16", "train.progress=true"]) == 0
     rec = [json.loads(line) for line in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()][-1]
     assert rec["type"] == "epoch" and rec["loss"] is not None and rec["loss"] > 0
     assert main(["train", str(config), "--out", str(tmp_path / "f"), "train.amp=fp16"]) == 1

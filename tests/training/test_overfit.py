@@ -44,7 +44,7 @@ def test_overfit_a_few_pairs(tmp_path: Path) -> None:
         batch_size=PAIRS,
         lr=1e-3,
         backbone_lr_mult=1.0,
-        log_every_steps=10,
+        log_every_steps=1,
         mbrv=True,
         checkpoint_every_epochs=1,
     )

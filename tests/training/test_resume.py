@@ -145,3 +145,27 @@ def test_prune_keeps_last_and_milestones(tmp_path: Path) -> None:
     deleted = prune_checkpoints(tmp_path, keep_last=2, keep_every_epochs=2)
     assert sorted(p.name for p in deleted) == [checkpoint_name(1, 0), checkpoint_name(2, 5), checkpoint_name(3, 0)]
     assert [c[:2] for c in list_checkpoints(tmp_path)] == [(2, 0), (4, 0), (4, 5)]
+
+
+def test_real_pipeline_resumes_inside_an_epoch(tmp_path: Path) -> None:
+    """The data side's loader (one worker, re-pointed per epoch) continues mid-epoch with the same pairs."""
+    from tests.training.got10k_tree import write_got10k_tree
+
+    from bdtrack.data.config import DatasetEntry
+
+    root = write_got10k_tree(tmp_path / "got10k", sequences=2)
+    cfg = tiny_run(
+        data=dict(
+            datasets=(DatasetEntry("got10k", root=str(root), split="train"),), samples_per_epoch=12, num_workers=1
+        ),
+        deterministic=True,
+        mbrv=True,
+        epochs=2,
+        threads=1,
+        checkpoint_every_steps=1,
+    )
+    train_run(cfg, tmp_path / "straight", resume=None)
+    train_run(cfg, tmp_path / "broken", resume=None, extra_hooks=[StopAtStep(5)])  # epoch 1, step 2 of 3
+    assert list_checkpoints(tmp_path / "broken")[-1][:2] == (1, 2)
+    train_run(cfg, tmp_path / "broken", resume="auto")
+    _assert_same(_final(tmp_path / "broken"), _final(tmp_path / "straight"))
