@@ -7,6 +7,7 @@ import importlib
 
 _ACTION_MODULES = [
     "bdtrack.cli.data_check",
+    "bdtrack.cli.data_synth",
 ]
 
 

@@ -1,0 +1,61 @@
+"""``bdtrack data synth --out DIR``: generate the synthetic UAV benchmark (UAV123 layout)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size {text!r} is not WIDTHxHEIGHT, e.g. 640x360") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"--size {text!r} must be positive")
+    return w, h
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "synth",
+        help="generate the synthetic UAV benchmark from photos that installed packages ship",
+        description="Generate synthetic UAV tracking sequences in the UAV123 layout (anno/UAV123, "
+        "data_seq/UAV123, meta.json). Complete sequences already in --out are skipped, so an interrupted "
+        "run can be started again. See docs/synthetic.md.",
+    )
+    p.add_argument("--out", required=True, help="output folder (the benchmark root)")
+    p.add_argument("--split", choices=("train", "test"), default="test", help="which split (default: test)")
+    p.add_argument("--sequences", type=int, default=30, help="number of sequences (default: 30)")
+    p.add_argument("--frames", type=int, default=200, help="frames per sequence (default: 200)")
+    p.add_argument("--size", type=_size, default=(640, 360), metavar="WxH", help="frame size (default: 640x360)")
+    p.add_argument("--seed", type=int, default=None, help="base seed (default: 1000 for train, 2000 for test)")
+    p.add_argument("--backgrounds", help="folder of your own ground images (replace the package textures)")
+    p.add_argument("--objects", help="folder of your own target photos (PNG alpha is kept as the shape)")
+    p.add_argument("--workers", type=int, default=1, help="processes generating sequences in parallel")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bdtrack.data.synth import write_benchmark
+
+    report = write_benchmark(
+        args.out,
+        split=args.split,
+        n=args.sequences,
+        seed=args.seed,
+        size=args.size,
+        frames=args.frames,
+        backgrounds=args.backgrounds,
+        objects=args.objects,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    print(f"{args.split}: {report.generated} sequences generated, {report.skipped} already complete, in {report.root}")
+    if report.generated:
+        print(
+            f"{report.frames_generated} frames in {report.seconds:.1f} s: {report.frames_per_second:.1f} frames/s "
+            f"overall, {report.frames_per_worker_second:.1f} frames/s per worker ({args.workers} worker(s))"
+        )
+    return 0

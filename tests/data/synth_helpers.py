@@ -1,0 +1,78 @@
+"""Hand-built scene plans for the synthetic-benchmark tests: every part real, every parameter known."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bdtrack.data.synth.camera import CameraTrack, Intrinsics, ground_footprint
+from bdtrack.data.synth.ground import build_ground
+from bdtrack.data.synth.scene import Lighting, ScenePlan
+from bdtrack.data.synth.sources import PACKAGE_SOURCES, load_source
+from bdtrack.data.synth.targets import Actor, GroundPath, cut_out, tree_sprite
+
+SIZE = (160, 120)
+
+
+def source(name: str):
+    return next(s for s in PACKAGE_SOURCES if s.name == name)
+
+
+def coffee_sprite(size: tuple[float, float] = (30.0, 14.0), shape: str = "rect", feather: float = 1.5):
+    image = load_source(source("skimage:coffee"))
+    return cut_out(image, (200, 150, 180, 90), size, shape, feather, "skimage:coffee")
+
+
+def plan(
+    frames: int = 8,
+    size: tuple[int, int] = SIZE,
+    centres: np.ndarray | None = None,
+    headings: np.ndarray | None = None,
+    camera: CameraTrack | None = None,
+    sprite=None,
+    target_scale: float = 1.0,
+    occluders: list[Actor] | None = None,
+    distractors: list[Actor] | None = None,
+    exposure: float = 0.0,
+    lighting: Lighting | None = None,
+) -> ScenePlan:
+    """A plan over a grass field: by default a hovering nadir camera at scale 1 (one image px per world
+    unit) looking at the origin, and a still coffee cut-out there."""
+    intr = Intrinsics.from_fov(size[0], size[1], 60.0)
+    camera = camera or CameraTrack.static(frames, (0.0, 0.0), intr.focal)
+    centres = np.zeros((frames, 2)) if centres is None else np.asarray(centres, np.float64)
+    headings = np.zeros(frames) if headings is None else np.asarray(headings, np.float64)
+    corners = np.concatenate([ground_footprint(h, intr) for h in camera.homographies(intr)])
+    extent = (*(corners.min(axis=0) - 16), *(corners.max(axis=0) + 16))
+    ground = build_ground(np.random.default_rng(0), (source("skimage:grass"),), extent, [], [], 1.0)
+    target = Actor(sprite or coffee_sprite(), GroundPath(centres, headings), target_scale, "target")
+    return ScenePlan(
+        name="synth_test_case",
+        intrinsics=intr,
+        camera=camera,
+        ground=ground,
+        target=target,
+        distractors=distractors or [],
+        occluders=occluders or [],
+        lighting=lighting,
+        exposure=np.full(frames, float(exposure)),
+        noise_sigma=0.0,
+        jpeg_quality=95,
+    )
+
+
+def tree(frames: int, centre: tuple[float, float], radius: float) -> Actor:
+    foliage = load_source(source("skimage:grass"))
+    px = 40.0
+    return Actor(
+        tree_sprite(np.random.default_rng(1), foliage, px), GroundPath.still(frames, centre), radius / px, "occluder"
+    )
+
+
+def line(frames: int, start: tuple[float, float], step: tuple[float, float]) -> np.ndarray:
+    return np.asarray(start, np.float64) + np.arange(frames)[:, None] * np.asarray(step, np.float64)
+
+
+def tilted_camera(frames: int, intr_focal: float, yaw_deg: float = 30.0, tilt_deg: float = 15.0) -> CameraTrack:
+    return CameraTrack.static(frames, (0.0, 0.0), intr_focal, math.radians(yaw_deg), math.radians(tilt_deg))
