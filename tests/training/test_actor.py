@@ -172,3 +172,16 @@ def test_prepare_checks_the_batch() -> None:
         actor.prepare(make_batch(2, search=128), torch.device("cpu"))
     inputs = actor.prepare(batch, torch.device("cpu"))
     assert set(inputs) == {"template", "search"}
+
+
+def test_losses_stay_finite_with_bf16_outputs() -> None:
+    mcfg = tiny_model()
+    actor = BDTrackActor(TrainConfig(mbrv=False), mcfg)
+    batch = make_batch(2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = actor.forward(TrainingModel(build_model(mcfg)), actor.prepare(batch, torch.device("cpu")))
+    # A saturated score map: in bf16 the head's upper clamp 1 − 1e-4 is exactly 1.
+    out["score_map"] = torch.ones_like(out["score_map"])
+    assert out["score_map"].dtype == torch.bfloat16
+    loss, stats = actor.compute_losses(batch, out)
+    assert torch.isfinite(loss) and stats["loss_cls"].item() > 100

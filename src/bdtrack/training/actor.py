@@ -173,7 +173,9 @@ class BDTrackActor:
         """The total loss and detached stats (``loss``, ``loss_cls``, ``loss_giou``, ``loss_l1``,
         ``loss_br``, ``loss_spar``, ``iou``, ``exit_layer``, ``exit_score``)."""
         cfg = self.cfg
-        score_map = outputs["score_map"].float()
+        # Re-clamped in fp32: under bf16 autocast the head's clamp at 1 − 1e-4 rounds to 1, and log(1 − p)
+        # of the focal loss would be −inf.
+        score_map = outputs["score_map"].float().clamp(1e-4, 1 - 1e-4)
         device = score_map.device
         gt = batch["search_box"].to(device, torch.float32)
         heat = gaussian_heatmap(gt, score_map.shape[-1], cfg.heatmap_min_overlap)
