@@ -24,6 +24,8 @@ _COMMAND_MODULES = [
     "bdtrack.cli.analyze",
     "bdtrack.cli.train",
     "bdtrack.cli.export_weights",
+    "bdtrack.cli.export",
+    "bdtrack.cli.bench",
 ]
 
 

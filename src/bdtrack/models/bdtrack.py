@@ -119,7 +119,7 @@ class BDTrackNet(nn.Module):
                 # Gates are evaluated for the samples still running, as the exit rule would see them.
                 rows = active.nonzero(as_tuple=True)[0]
                 e = self.exit_gates[str(blk_idx)](x[rows] if b > 1 else x)
-                exit_scores = exit_scores.index_put((rows, torch.full_like(rows, gate_pos)), e)
+                exit_scores = exit_scores.index_put((rows, torch.full_like(rows, gate_pos)), e.to(exit_scores.dtype))
                 exit_mask[rows, gate_pos] = True
                 if use_rule:
                     q_rows, leave = exit_update(q[rows], e, cfg.exit_lambda, cfg.exit_threshold)

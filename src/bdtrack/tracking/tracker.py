@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -67,14 +68,30 @@ class Tracker:
         self._hw: tuple[int, int] | None = None
         self._search_buf = np.zeros((search_size, search_size, 3), np.uint8)
         self._window: np.ndarray | None = None
+        self._warp_buf: np.ndarray | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_net(
-        cls, net: torch.nn.Module, config: TrackConfig | None = None, device: str = "cpu", precision: str = "fp32"
+        cls,
+        net: torch.nn.Module,
+        config: TrackConfig | None = None,
+        device: str = "cpu",
+        precision: str = "fp32",
+        backend: str = "torch",
+        export_dir: str | Path | None = None,
     ) -> Tracker:
+        """A tracker running ``net`` in ``backend``: ``torch``, or ``onnxruntime``/``openvino`` on an export
+        of it (written to ``export_dir``, or to the cache, on first use; see ``docs/deployment.md``)."""
         config = config or TrackConfig()
-        engine = TorchEngine(net, device, config.exit_policy, precision)
+        if backend == "torch":
+            engine = TorchEngine(net, device, config.exit_policy, precision)
+        else:
+            from bdtrack.tracking.engines_export import build_export_engine
+
+            if torch.device(device).type != "cpu":
+                raise ValueError(f"backend {backend!r} runs on the CPU; device {device!r} was asked for")
+            engine = build_export_engine(net, backend, precision, config.exit_policy, export_dir)
         return cls(engine, config, net.cfg.template_size, net.cfg.search_size)
 
     @classmethod
@@ -87,14 +104,19 @@ class Tracker:
         device: str = "auto",
         precision: str = "fp32",
         trust_pickle: bool = False,
+        backend: str = "torch",
+        export_dir: str | Path | None = None,
     ) -> Tracker:
         """A tracker from a checkpoint file (our ``.safetensors``/``.pt``, or OSTrack-style with
-        ``trust_pickle``), or with the bundled model when ``weights`` is None."""
+        ``trust_pickle``), or with the bundled model when ``weights`` is None; ``backend``, ``precision``
+        and ``export_dir`` as in :meth:`from_net`."""
         from bdtrack.models.checkpoint import load_model
         from bdtrack.utils.env import resolve_device
 
         net = load_model(weights, model=model, trust_pickle=trust_pickle)
-        return cls.from_net(net, config, str(resolve_device(device)), precision)
+        if backend != "torch" and device == "auto":
+            device = "cpu"
+        return cls.from_net(net, config, str(resolve_device(device)), precision, backend, export_dir)
 
     # ------------------------------------------------------------------ API
     @property
@@ -115,14 +137,38 @@ class Tracker:
         """Finds the target in the next frame."""
         if self._box is None:
             raise RuntimeError("Tracker.track() called before initialize()")
-        image = to_rgb(frame, self.config.color, "frame")
-        hw = image.shape[:2]
         win = crop_window(self._box, self.config.search_factor, self.search_size, self.config.crop_mode)
-        out = self.engine.run(warp_crop(image, win, self._search_buf))
+        crop, hw = self._search_crop(frame, win)
+        out = self.engine.run(crop)
         box, score = self._decode(out, win, hw)
         self._box = box
         self._hw = hw
         return TrackResult(tuple(float(v) for v in box), score, out.exit_layer)
+
+    def _search_crop(self, frame: np.ndarray, win) -> tuple[np.ndarray, tuple[int, int]]:
+        """The RGB search crop (in a reused buffer) and the frame's (H, W).
+
+        A contiguous 3-channel uint8 frame is warped as it is and only the crop's channels are reordered:
+        the bilinear warp treats channels independently, so this equals converting the whole frame
+        first (``to_rgb``), at a fraction of the cost. Other frames take the general path.
+        """
+        if (
+            isinstance(frame, np.ndarray)
+            and frame.dtype == np.uint8
+            and frame.ndim == 3
+            and frame.shape[2] == 3
+            and frame.shape[0] > 0
+            and frame.shape[1] > 0
+            and frame.flags.c_contiguous
+        ):
+            if self.config.color == "rgb":
+                return warp_crop(frame, win, self._search_buf), frame.shape[:2]
+            if self._warp_buf is None:
+                self._warp_buf = np.empty_like(self._search_buf)
+            warp_crop(frame, win, self._warp_buf)
+            return cv2.cvtColor(self._warp_buf, cv2.COLOR_BGR2RGB, dst=self._search_buf), frame.shape[:2]
+        image = to_rgb(frame, self.config.color, "frame")
+        return warp_crop(image, win, self._search_buf), image.shape[:2]
 
     def _decode(self, out: EngineOutput, win, hw: tuple[int, int]) -> tuple[np.ndarray, float]:
         score_map = out.score_map

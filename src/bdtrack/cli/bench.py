@@ -1,0 +1,101 @@
+"""``bdtrack bench``: network and end-to-end tracking speed of every backend, beside KCF and CSRT."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    return tuple(p.strip() for p in text.split(",") if p.strip())
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size {text!r} is not WIDTHxHEIGHT, e.g. 1280x720") from None
+    if w < 64 or h < 64:
+        raise argparse.ArgumentTypeError(f"--size {text!r} is too small (at least 64x64)")
+    return h, w
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="speed of every backend x precision x exit policy on one clip, beside OpenCV KCF and CSRT",
+        description="One run, one table: network ms and track() ms (median, p10-p90) and FPS for each "
+        "backend, precision and exit policy on the same synthetic clip, the exit depths, OpenCV's KCF and "
+        "CSRT, and the machine's measured matmul peak. Timings on a shared machine vary between runs: "
+        "compare rows of one run.",
+    )
+    p.add_argument(
+        "--weights",
+        help="checkpoint; default: random weights of --model (exit depths are then "
+        "arbitrary: read the fixed:k rows and the depth histogram)",
+    )
+    p.add_argument("--model", default="bdtrack_deit_tiny", help="preset for random weights (default: %(default)s)")
+    p.add_argument("--frames", type=int, default=300, help="timed frames per configuration (default: 300)")
+    p.add_argument("--warmup", type=int, default=30, help="untimed frames first (default: 30)")
+    p.add_argument("--size", type=_size, default=(720, 1280), metavar="WxH", help="frame size (default: 1280x720)")
+    p.add_argument("--threads", type=int, default=0, help="threads for every backend (default: all cores)")
+    p.add_argument(
+        "--backends",
+        type=_csv,
+        default=("torch", "onnxruntime", "openvino"),
+        help="comma-separated subset of torch,onnxruntime,openvino",
+    )
+    p.add_argument("--precisions", type=_csv, default=("fp32", "bf16"), help="comma-separated: fp32,bf16")
+    p.add_argument(
+        "--policies",
+        type=_csv,
+        default=("dynamic", "full"),
+        help="comma-separated exit policies (dynamic, full, fixed:k)",
+    )
+    p.add_argument("--no-sweep", action="store_true", help="skip the openvino fixed:k row of every exit depth")
+    p.add_argument("--no-opencv", action="store_true", help="skip KCF and CSRT")
+    p.add_argument("--export-dir", help="export folder to use (default: the cache)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--out", help="also write the JSON result to this file")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from bdtrack.cli.export import load_net
+    from bdtrack.config import parse_exit_policy
+    from bdtrack.export.bench import BenchConfig, format_table, run_bench
+    from bdtrack.utils.io import atomic_write_text
+
+    for backend in args.backends:
+        if backend not in ("torch", "onnxruntime", "openvino"):
+            raise ValueError(f"--backends: {backend!r} is not one of torch, onnxruntime, openvino")
+    for prec in args.precisions:
+        if prec not in ("fp32", "bf16"):
+            raise ValueError(f"--precisions: {prec!r} is not one of fp32, bf16")
+    for policy in args.policies:
+        parse_exit_policy(policy, source="--policies")
+    if args.frames < 1 or args.warmup < 0:
+        raise ValueError(f"--frames {args.frames} must be >= 1 and --warmup {args.warmup} >= 0")
+    net = load_net(args.weights, args.model)
+    cfg = BenchConfig(
+        frames=args.frames,
+        warmup=args.warmup,
+        size=args.size,
+        threads=args.threads,
+        backends=args.backends,
+        precisions=args.precisions,
+        policies=args.policies,
+        sweep=not args.no_sweep,
+        opencv=() if args.no_opencv else ("KCF", "CSRT"),
+        export_dir=args.export_dir,
+    )
+    weights = args.weights or f"random weights of {args.model} (seed 0)"
+    result = run_bench(net, cfg, progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
+    result["weights"] = weights
+    text = json.dumps(result, indent=1)
+    if args.out:
+        atomic_write_text(args.out, text + "\n")
+    print(text if args.json else f"weights: {weights}\n" + format_table(result))
+    return 0

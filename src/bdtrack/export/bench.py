@@ -1,0 +1,417 @@
+"""The speed benchmark behind ``bdtrack bench``: every backend × precision × exit policy on one clip.
+
+For each configuration a :class:`~bdtrack.tracking.Tracker` runs a synthetic clip (a textured target
+moving over a textured background, 1280×720 by default); per frame we time ``track()`` end to end and,
+inside it, the engine's ``run()`` (the network, with whatever conversion the engine does). The
+difference is the work around the network (crop, channel order, window, map-back). OpenCV's KCF and
+CSRT run the same clip in the same process. The machine's matmul peak (PyTorch and OpenVINO, fp32 and
+bf16) is measured in the same run, so that each row can say what share of it the network reaches.
+
+Timings on a shared machine move between runs; compare rows of one run, not numbers across runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import re
+import statistics
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from bdtrack.config import TrackConfig
+from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
+from bdtrack.tracking.tracker import Tracker
+
+log = logging.getLogger(__name__)
+
+
+# ---------------------------------------------------------------------- the clip
+class MovingTargetClip:
+    """A deterministic synthetic clip: a textured rectangle gliding over a smooth textured background.
+
+    Frames are drawn on demand (a full-HD clip of a few hundred frames would not fit in memory);
+    ``frame(i)`` always gives the same BGR image.
+
+    Args:
+        frames: Number of frames.
+        size: (height, width).
+        target: (width, height) of the target in pixels.
+        seed: Random seed of the textures.
+    """
+
+    def __init__(
+        self, frames: int = 300, size: tuple[int, int] = (720, 1280), target: tuple[int, int] = (64, 48), seed: int = 0
+    ) -> None:
+        self.frames = frames
+        self.size = size
+        self.target_size = target
+        rng = np.random.default_rng(seed)
+        h, w = size
+        coarse = rng.integers(0, 256, (max(h // 24, 2), max(w // 24, 2), 3), dtype=np.uint8)
+        bg = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
+        self.background = cv2.add(bg, rng.integers(0, 40, (h, w, 3), dtype=np.uint8))
+        tw, th = target
+        patch = np.zeros((th, tw, 3), np.uint8)
+        cv2.rectangle(patch, (0, 0), (tw - 1, th - 1), (40, 200, 240), -1)
+        cv2.circle(patch, (tw // 2, th // 2), min(tw, th) // 3, (200, 30, 60), -1)
+        cv2.line(patch, (0, th - 1), (tw - 1, 0), (20, 20, 20), max(1, th // 10))
+        self.patch = patch
+
+    def __len__(self) -> int:
+        return self.frames
+
+    def box(self, i: int) -> tuple[float, float, float, float]:
+        """Ground-truth (x, y, w, h) of frame ``i`` (used only to start the trackers)."""
+        h, w = self.size
+        tw, th = self.target_size
+        cx = 0.5 * w + 0.3 * w * np.sin(2 * np.pi * i / 240)
+        cy = 0.5 * h + 0.25 * h * np.sin(2 * np.pi * i / 170 + 1.0)
+        return float(round(cx - tw / 2)), float(round(cy - th / 2)), float(tw), float(th)
+
+    def frame(self, i: int) -> np.ndarray:
+        img = self.background.copy()
+        x, y, tw, th = (int(v) for v in self.box(i))
+        img[y : y + th, x : x + tw] = self.patch
+        return img
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        for i in range(self.frames):
+            yield self.frame(i)
+
+
+# ---------------------------------------------------------------------- the machine
+def hardware_info() -> dict[str, Any]:
+    """CPU model, core count and matrix-unit flags (from /proc/cpuinfo and ``os``), plus versions."""
+    from bdtrack.utils.env import environment_info
+
+    info: dict[str, Any] = {"machine": platform.machine(), "cpu_count": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as f:
+            text = f.read()
+    except OSError:
+        text = ""
+    model = re.search(r"^model name\s*:\s*(.+)$", text, re.M)
+    flags = re.search(r"^flags\s*:\s*(.+)$", text, re.M)
+    flag_set = set(flags.group(1).split()) if flags else set()
+    info["cpu_model"] = model.group(1).strip() if model else platform.processor()
+    info["cores"] = len(set(re.findall(r"^core id\s*:\s*(\d+)$", text, re.M))) or os.cpu_count()
+    info["amx_bf16"] = "amx_bf16" in flag_set
+    info["avx512_bf16"] = "avx512_bf16" in flag_set
+    info["hypervisor"] = "hypervisor" in flag_set
+    info.update(environment_info())
+    for pkg in ("onnxruntime", "openvino"):
+        try:
+            info[pkg] = __import__(pkg).__version__
+        except ImportError:
+            info[pkg] = None
+    return info
+
+
+def matmul_peak(threads: int, n: int = 2048, repeats: int = 12) -> dict[str, float]:
+    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch fp32/bf16, OpenVINO fp32/bf16."""
+    out: dict[str, float] = {}
+    prev = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        for name, dtype in (("torch_fp32", torch.float32), ("torch_bf16", torch.bfloat16)):
+            a = torch.randn(n, n, dtype=dtype)
+            b = torch.randn(n, n, dtype=dtype)
+
+            def product(a: torch.Tensor = a, b: torch.Tensor = b) -> torch.Tensor:
+                return a @ b
+
+            for _ in range(2):
+                product()
+            best = min(_time(product) for _ in range(repeats))
+            out[name] = 2 * n**3 / best / 1e12
+    finally:
+        torch.set_num_threads(prev)
+    try:
+        import openvino as ov
+        import openvino.opset13 as ops
+
+        from bdtrack.export.openvino import compile_config
+    except ImportError:
+        return out
+    a = ops.parameter([n, n], np.float32)
+    b = ops.constant(np.random.default_rng(0).standard_normal((n, n)).astype(np.float32))
+    model = ov.Model([ops.matmul(a, b, False, False)], [a])
+    x = np.random.default_rng(1).standard_normal((n, n)).astype(np.float32)
+    core = ov.Core()
+    for name, prec in (("openvino_fp32", "fp32"), ("openvino_bf16", "bf16")):
+        req = core.compile_model(model, "CPU", compile_config(prec, threads)).create_infer_request()
+        req.set_input_tensor(ov.Tensor(x))
+        for _ in range(2):
+            req.infer()
+        best = min(_time(req.infer) for _ in range(repeats))
+        out[name] = 2 * n**3 / best / 1e12
+    return out
+
+
+def _time(fn: Callable[[], object]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------------- timing trackers
+class TimedEngine:
+    """Wraps an engine and records how long each ``run()`` takes (seconds)."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self.times: list[float] = []
+
+    def set_template(self, template: np.ndarray) -> None:
+        self.engine.set_template(template)
+
+    def run(self, search: np.ndarray) -> EngineOutput:
+        t0 = time.perf_counter()
+        out = self.engine.run(search)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
+
+@dataclass
+class Row:
+    """One configuration's timings (ms per frame over the timed frames) and exit depths."""
+
+    name: str
+    backend: str
+    precision: str
+    policy: str
+    net_ms: list[float] = field(default_factory=list)
+    track_ms: list[float] = field(default_factory=list)
+    exit_layers: list[int] = field(default_factory=list)
+    boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+
+    def summary(self) -> dict[str, Any]:
+        s: dict[str, Any] = {
+            "name": self.name,
+            "backend": self.backend,
+            "precision": self.precision,
+            "policy": self.policy,
+            "error": self.error,
+            **self.extra,
+        }
+        if self.error:
+            return s
+        s["track_ms"] = _stats(self.track_ms)
+        s["fps"] = 1000.0 / s["track_ms"]["median"]
+        if self.net_ms:
+            s["net_ms"] = _stats(self.net_ms)
+            around = [t - n for t, n in zip(self.track_ms, self.net_ms, strict=True)]
+            s["around_ms"] = _stats(around)
+            s["around_share"] = statistics.median(around) / s["net_ms"]["median"]
+        if self.exit_layers:
+            s["exit_mean"] = float(np.mean(self.exit_layers))
+            s["exit_hist"] = {str(k): v for k, v in sorted(Counter(self.exit_layers).items())}
+        return s
+
+
+def _stats(ms: list[float]) -> dict[str, float]:
+    a = np.asarray(ms)
+    return {
+        "median": float(np.median(a)),
+        "p10": float(np.percentile(a, 10)),
+        "p90": float(np.percentile(a, 90)),
+        "mean": float(a.mean()),
+        "n": int(a.size),
+    }
+
+
+def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, warmup: int, row: Row) -> Row:
+    """Runs ``clip`` (its first frame starts the track); records frames after ``warmup``."""
+    tracker.initialize(clip.frame(0), clip.box(0))
+    for i in range(1, len(clip)):
+        frame = clip.frame(i)
+        t0 = time.perf_counter()
+        res = tracker.track(frame)
+        dt = time.perf_counter() - t0
+        if i > warmup:
+            row.track_ms.append(dt * 1e3)
+            row.net_ms.append(timed.times[-1] * 1e3)
+            row.exit_layers.append(res.exit_layer)
+            row.boxes.append(res.box)
+    return row
+
+
+def time_opencv(kind: str, clip: MovingTargetClip, warmup: int) -> Row:
+    """OpenCV's KCF or CSRT on the clip: ``update()`` time per frame."""
+    row = Row(kind, "opencv", "-", "-")
+    factory = {"KCF": cv2.TrackerKCF.create, "CSRT": cv2.TrackerCSRT.create}[kind]
+    tracker = factory()
+    x, y, w, h = clip.box(0)
+    tracker.init(clip.frame(0), (int(x), int(y), int(w), int(h)))
+    for i in range(1, len(clip)):
+        frame = clip.frame(i)
+        t0 = time.perf_counter()
+        _, box = tracker.update(frame)
+        dt = time.perf_counter() - t0
+        if i > warmup:
+            row.track_ms.append(dt * 1e3)
+            row.boxes.append(tuple(float(v) for v in box))
+    return row
+
+
+def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """IoU of two (x, y, w, h) boxes."""
+    ax2, ay2, bx2, by2 = a[0] + a[2], a[1] + a[3], b[0] + b[2], b[1] + b[3]
+    iw = max(0.0, min(ax2, bx2) - max(a[0], b[0]))
+    ih = max(0.0, min(ay2, by2) - max(a[1], b[1]))
+    inter = iw * ih
+    union = a[2] * a[3] + b[2] * b[3] - inter
+    return inter / union if union > 0 else 0.0
+
+
+# ---------------------------------------------------------------------- the whole run
+@dataclass
+class BenchConfig:
+    frames: int = 300
+    warmup: int = 30
+    size: tuple[int, int] = (720, 1280)
+    threads: int = 0
+    backends: tuple[str, ...] = ("torch", "onnxruntime", "openvino")
+    precisions: tuple[str, ...] = ("fp32", "bf16")
+    policies: tuple[str, ...] = ("dynamic", "full")
+    sweep: bool = True
+    opencv: tuple[str, ...] = ("KCF", "CSRT")
+    export_dir: str | None = None
+
+
+def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
+    if backend == "torch":
+        return TorchEngine(net, "cpu", policy, precision)
+    from bdtrack.tracking.engines_export import build_export_engine
+
+    engine = build_export_engine(net, backend, precision, policy, export_dir, threads=threads)
+    engine.runtime.compile_all()  # no compile inside the timed frames
+    return engine
+
+
+def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Times every configuration on one clip and returns plain data (see :func:`format_table`)."""
+    from bdtrack.models.profile import exit_depths, macs_at_depth
+
+    threads = cfg.threads or os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    net = net.eval()
+    say = progress or (lambda msg: None)
+    clip = MovingTargetClip(cfg.frames + cfg.warmup + 1, cfg.size)
+    say("matmul peak")
+    peak = matmul_peak(threads)
+    macs = {k: macs_at_depth(net, k)[0] for k in exit_depths(net)}
+    if net.cfg.depth not in macs:
+        macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
+
+    plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in cfg.policies]
+    if cfg.sweep and net.exit_gates is not None and "openvino" in cfg.backends:
+        prec = "bf16" if "bf16" in cfg.precisions else cfg.precisions[0]
+        plan += [("openvino", prec, f"fixed:{k}") for k in exit_depths(net) if k != net.cfg.depth]
+    rows: list[Row] = []
+    for backend, precision, policy in plan:
+        name = f"{backend} {precision} {policy}"
+        row = Row(name, backend, precision, policy)
+        if backend == "onnxruntime" and precision != "fp32":
+            row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
+            rows.append(row)
+            continue
+        say(name)
+        try:
+            engine = _engine(net, backend, precision, policy, threads, cfg.export_dir)
+        except (ImportError, RuntimeError, ValueError) as err:
+            row.error = str(err)
+            rows.append(row)
+            continue
+        timed = TimedEngine(engine)
+        tracker = Tracker(timed, TrackConfig(exit_policy=policy), net.cfg.template_size, net.cfg.search_size)
+        time_tracker(tracker, timed, clip, cfg.warmup, row)
+        if hasattr(engine, "stats"):
+            st = engine.stats
+            row.extra["requests_per_frame"] = st["requests"] / max(st["frames"], 1)
+            if policy == "dynamic":
+                row.extra["speculation_hit"] = st["hits"] / max(st["frames"], 1)
+        peak_key = f"{'openvino' if backend != 'torch' else 'torch'}_{precision}"
+        if row.net_ms and peak.get(peak_key):
+            flop = 2 * float(np.mean([macs[k] for k in row.exit_layers]))
+            row.extra["peak_share"] = flop / (statistics.median(row.net_ms) * 1e-3) / (peak[peak_key] * 1e12)
+        rows.append(row)
+    for kind in cfg.opencv:
+        say(kind)
+        rows.append(time_opencv(kind, clip, cfg.warmup))
+
+    # Agreement with PyTorch fp32 under the same policy, frame by frame along each tracker's own path.
+    ref = {r.policy: r for r in rows if r.backend == "torch" and r.precision == "fp32" and not r.error}
+    for r in rows:
+        base = ref.get(r.policy)
+        if base is None or r is base or r.error or not r.boxes:
+            continue
+        r.extra["iou_vs_torch_fp32"] = float(np.mean([box_iou(a, b) for a, b in zip(r.boxes, base.boxes, strict=True)]))
+        r.extra["same_exit_vs_torch_fp32"] = float(np.mean(np.equal(r.exit_layers, base.exit_layers)))
+    return {
+        "hardware": hardware_info(),
+        "threads": threads,
+        "clip": {"frames": cfg.frames, "warmup": cfg.warmup, "size": list(cfg.size), "target": list(clip.target_size)},
+        "model": net.cfg.name,
+        "gmacs_by_depth": {str(k): v / 1e9 for k, v in sorted(macs.items())},
+        "matmul_peak_tflops": peak,
+        "rows": [r.summary() for r in rows],
+    }
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The bench result as a Markdown table with the hardware and peak lines above it."""
+    hw = result["hardware"]
+    peak = result["matmul_peak_tflops"]
+    lines = [
+        f"hardware: {hw['cpu_model']}, {hw['cores']} cores, {hw['cpu_count']} logical CPUs, "
+        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
+        f"threads {result['threads']}; torch {hw['torch']}, onnxruntime {hw.get('onnxruntime')}, "
+        f"openvino {hw.get('openvino')}, opencv {hw['opencv']}",
+        "matmul peak (2048³, best of 12), TFLOP/s: " + ", ".join(f"{k} {v:.2f}" for k, v in peak.items()),
+        f"model {result['model']}, GMACs by depth: "
+        + ", ".join(f"{k}: {v:.2f}" for k, v in result["gmacs_by_depth"].items()),
+        f"clip: {result['clip']['size'][1]}x{result['clip']['size'][0]}, {result['clip']['frames']} timed frames "
+        f"after {result['clip']['warmup']} warm-up; ms are median (p10-p90)",
+        "",
+        "| configuration | network ms | track() ms | FPS | around net | exit mean | exits | peak share "
+        "| IoU / same exit vs torch fp32 |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in result["rows"]:
+        if r.get("error"):
+            lines.append(f"| {r['name']} | n/a: {r['error']} | | | | | | | |")
+            continue
+
+        def ms(s: dict[str, float]) -> str:
+            return f"{s['median']:.2f} ({s['p10']:.2f}-{s['p90']:.2f})"
+
+        net = ms(r["net_ms"]) if "net_ms" in r else "-"
+        around = f"{r['around_ms']['median']:.2f} ms ({100 * r['around_share']:.1f}%)" if "around_ms" in r else "-"
+        exit_mean = f"{r['exit_mean']:.2f}" if "exit_mean" in r else "-"
+        hist = " ".join(f"{k}:{v}" for k, v in r.get("exit_hist", {}).items()) or "-"
+        if "speculation_hit" in r:
+            hist += f" (guess hit {100 * r['speculation_hit']:.0f}%)"
+        share = f"{100 * r['peak_share']:.0f}%" if "peak_share" in r else "-"
+        agree = (
+            f"{r['iou_vs_torch_fp32']:.3f} / {100 * r['same_exit_vs_torch_fp32']:.0f}%"
+            if "iou_vs_torch_fp32" in r
+            else "-"
+        )
+        lines.append(
+            f"| {r['name']} | {net} | {ms(r['track_ms'])} | {r['fps']:.1f} | {around} | {exit_mean} | "
+            f"{hist} | {share} | {agree} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,197 @@
+"""The network cut into the graphs an exported runtime runs, as small PyTorch modules to trace.
+
+Every graph reuses the weights of a :class:`~bdtrack.models.bdtrack.BDTrackNet`; only the input side
+changes: crops come in as uint8 ``(1, H, W, 3)`` RGB and the ``/255``, ImageNet mean/std normalisation is
+folded into the patch-embedding weights (exact: the patch convolution has no padding). The template's
+tokens are computed once per track by their own graph and fed to every per-frame graph.
+
+Graphs (names as in the manifest, see :mod:`bdtrack.export.manifest`):
+
+* ``template``: template crop → template tokens (patch embedding + position embedding).
+* ``stem``: template tokens, search crop → tokens after the first ``n_enf`` blocks, and the exit score
+  of the first gate (it reads exactly those tokens).
+* ``block_b`` (b = n_enf .. L-1): tokens → tokens after block b, and the exit score of gate b+1.
+* ``head``: tokens → score, size and offset maps.
+* ``depth_k`` (k = n_enf .. L): stem, blocks up to k and head in one graph, plus every exit score and
+  the tokens at every depth n_enf .. k as extra outputs, so that a host can check the exit rule after
+  one request and fall back to ``head`` or ``block_b`` when the depth it guessed was wrong.
+* ``full``: template and search crops → maps at full depth; needs no host loop.
+* ``trackervit``: the full-depth network in the interface of OpenCV's ``cv2.TrackerVit``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD
+
+MAP_OUTPUTS = ("score_map", "size_map", "offset_map")
+
+
+def folded_patch_embedding(net: BDTrackNet, bgr_normalised: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Patch-embedding weight and bias that take raw pixels instead of normalised ones.
+
+    Args:
+        net: The network.
+        bgr_normalised: Fold for OpenCV ``cv2.TrackerVit``'s blob instead of uint8 RGB: BGR channel
+            order, each channel position normalised with the ImageNet RGB mean/std of that position
+            (OpenCV's default, no channel swap). The fold undoes that and swaps to RGB.
+
+    Returns:
+        (weight (d, 3, p, p), bias (d,)) for a stride-p convolution.
+    """
+    proj = net.backbone.patch_embed.proj
+    w = proj.weight.detach().double()
+    b = proj.bias.detach().double()
+    mean = torch.tensor(IMAGENET_MEAN, dtype=torch.float64)
+    std = torch.tensor(IMAGENET_STD, dtype=torch.float64)
+    if not bgr_normalised:
+        # conv(w, (x/255 - m)/s) = conv(w/(255 s), x) - Σ w·m/s
+        wf = w / (255.0 * std).view(1, 3, 1, 1)
+        bf = b - (w * (mean / std).view(1, 3, 1, 1)).sum(dim=(1, 2, 3))
+    else:
+        # Input channel j holds y_j = (v_j/255 - m_j)/s_j with v = (B, G, R). RGB channel c = v_{2-c}, so
+        # the normalised RGB value is x_c = (s_{2-c}·y_{2-c} + m_{2-c} - m_c)/s_c.
+        flip = [2, 1, 0]
+        wf = torch.empty_like(w)
+        for c in range(3):
+            j = flip[c]
+            wf[:, j] = w[:, c] * (std[j] / std[c])
+        shift = (mean[flip] - mean) / std  # per RGB channel c: (m_{2-c} - m_c)/s_c
+        bf = b + (w * shift.view(1, 3, 1, 1)).sum(dim=(1, 2, 3))
+    return wf.float(), bf.float()
+
+
+class _Graph(nn.Module):
+    """Shared pieces: the network, the folded patch embedding, the gated block range."""
+
+    def __init__(self, net: BDTrackNet) -> None:
+        super().__init__()
+        self.net = net
+        w, b = folded_patch_embedding(net)
+        self.register_buffer("patch_weight", w, persistent=False)
+        self.register_buffer("patch_bias", b, persistent=False)
+
+    @property
+    def cfg(self):
+        return self.net.cfg
+
+    def gated(self, block: int) -> bool:
+        return self.net.exit_gates is not None and self.cfg.n_enf <= block < self.cfg.depth
+
+    def embed_pixels(self, image: torch.Tensor) -> torch.Tensor:
+        """uint8 (1, H, W, 3) RGB → patch tokens (1, HW/p², d), normalisation folded in."""
+        x = image.permute(0, 3, 1, 2).to(torch.float32)
+        x = F.conv2d(x, self.patch_weight, self.patch_bias, stride=self.cfg.patch_size)
+        return x.flatten(2).transpose(1, 2)
+
+    def search_tokens(self, template_tokens: torch.Tensor, search: torch.Tensor) -> torch.Tensor:
+        x = self.embed_pixels(search) + self.net.backbone.pos_embed_x
+        return torch.cat([template_tokens, x], dim=1)
+
+    def maps(self, tokens: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        out = self.net.head(tokens)
+        return tuple(out[k] for k in MAP_OUTPUTS)
+
+
+class TemplateGraph(_Graph):
+    def forward(self, template: torch.Tensor) -> torch.Tensor:
+        return self.embed_pixels(template) + self.net.backbone.pos_embed_z
+
+
+class StemGraph(_Graph):
+    def forward(self, template_tokens: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        t = self.search_tokens(template_tokens, search)
+        for b in range(self.cfg.n_enf):
+            t = self.net.run_block(b, t)
+        if self.gated(self.cfg.n_enf):
+            return t, self.net.exit_score(self.cfg.n_enf, t)
+        return (t,)
+
+
+class BlockGraph(_Graph):
+    def __init__(self, net: BDTrackNet, block: int) -> None:
+        super().__init__(net)
+        self.block = block
+
+    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        t = self.net.run_block(self.block, tokens)
+        if self.gated(self.block + 1):
+            return t, self.net.exit_score(self.block + 1, t)
+        return (t,)
+
+
+class HeadGraph(_Graph):
+    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return self.maps(tokens)
+
+
+class DepthGraph(_Graph):
+    """Exactly ``depth`` blocks and the head; with gates, every exit score and intermediate tokens too."""
+
+    def __init__(self, net: BDTrackNet, depth: int) -> None:
+        super().__init__(net)
+        self.depth = depth
+
+    def output_names(self) -> list[str]:
+        names = list(MAP_OUTPUTS)
+        if self.net.exit_gates is not None:
+            names += [f"exit_score_{b}" for b in range(self.cfg.n_enf, self.depth + 1) if self.gated(b)]
+            names += [f"tokens_{j}" for j in range(self.cfg.n_enf, self.depth + 1)]
+        return names
+
+    def forward(self, template_tokens: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        scores: list[torch.Tensor] = []
+        tokens: list[torch.Tensor] = []
+
+        def record(j: int, t: torch.Tensor) -> None:
+            # t holds the tokens after j blocks; gate j reads them to decide whether block j runs.
+            if self.net.exit_gates is not None and j >= self.cfg.n_enf:
+                tokens.append(t)
+                if self.gated(j):
+                    scores.append(self.net.exit_score(j, t))
+
+        t = self.search_tokens(template_tokens, search)
+        record(0, t)
+        for b in range(self.depth):
+            t = self.net.run_block(b, t)
+            record(b + 1, t)
+        return (*self.maps(t), *scores, *tokens)
+
+
+class FullGraph(_Graph):
+    """Template and search crops (uint8 RGB) → maps at full depth: one request, no host loop."""
+
+    def forward(self, template: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        z = self.embed_pixels(template) + self.net.backbone.pos_embed_z
+        t = self.search_tokens(z, search)
+        for b in range(self.cfg.depth):
+            t = self.net.run_block(b, t)
+        return self.maps(t)
+
+
+class TrackerVitGraph(nn.Module):
+    """Full depth in ``cv2.TrackerVit``'s interface: ``template`` (1,3,128,128) and ``search``
+    (1,3,256,256) blobs (BGR, normalised by OpenCV) → ``output1`` score, ``output2`` size, ``output3``
+    offset maps. The BGR→RGB swap and OpenCV's per-position normalisation are folded into the weights."""
+
+    def __init__(self, net: BDTrackNet) -> None:
+        super().__init__()
+        self.net = net
+        w, b = folded_patch_embedding(net, bgr_normalised=True)
+        self.register_buffer("patch_weight", w, persistent=False)
+        self.register_buffer("patch_bias", b, persistent=False)
+
+    def forward(self, template: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        p = self.net.cfg.patch_size
+        bb = self.net.backbone
+        z = F.conv2d(template, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
+        x = F.conv2d(search, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
+        t = torch.cat([z + bb.pos_embed_z, x + bb.pos_embed_x], dim=1)
+        for b in range(self.net.cfg.depth):
+            t = self.net.run_block(b, t)
+        out = self.net.head(t)
+        return out["score_map"], out["size_map"], out["offset_map"]

@@ -1,0 +1,224 @@
+"""Writing the staged ONNX export: every graph of :mod:`bdtrack.export.graphs` plus ``manifest.json``.
+
+Graphs are traced with the TorchScript-based exporter (``dynamo=False``, opset 17): its files run in
+ONNX Runtime, OpenVINO and OpenCV's DNN module, while the dynamo exporter's files crash OpenCV 5's DNN
+engine (``assets.md`` §2). Batch size and crop sizes are fixed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import logging
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from bdtrack.config import to_dict
+from bdtrack.export import require
+from bdtrack.export.graphs import (
+    MAP_OUTPUTS,
+    BlockGraph,
+    DepthGraph,
+    FullGraph,
+    HeadGraph,
+    StemGraph,
+    TemplateGraph,
+    TrackerVitGraph,
+)
+from bdtrack.export.manifest import (
+    GraphSpec,
+    Manifest,
+    TensorSpec,
+    exit_rule,
+    preprocessing,
+    weights_sha256,
+)
+from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.utils.io import atomic_path
+
+log = logging.getLogger(__name__)
+
+OPSET = 17
+TRACKERVIT_FILE = "trackervit.onnx"
+
+
+def _spec(t: torch.Tensor) -> TensorSpec:
+    return TensorSpec(tuple(t.shape), str(t.dtype).replace("torch.", ""))
+
+
+@contextlib.contextmanager
+def _cpu_eval(net: BDTrackNet) -> Iterator[BDTrackNet]:
+    """The network in eval mode on the CPU; the caller's module is left as it was."""
+    if next(net.parameters()).device.type != "cpu":
+        yield copy.deepcopy(net).cpu().eval()
+        return
+    was_training = net.training
+    net.eval()
+    try:
+        yield net
+    finally:
+        net.train(was_training)
+
+
+def graph_plan(
+    net: BDTrackNet,
+) -> list[tuple[str, nn.Module, tuple[torch.Tensor, ...], list[str], list[str], tuple | None]]:
+    """(name, module, example inputs, input names, output names, blocks run) of every graph to write."""
+    cfg = net.cfg
+    gated = list(net.gated_blocks)
+    template = torch.randint(0, 256, (1, cfg.template_size, cfg.template_size, 3), dtype=torch.uint8)
+    search = torch.randint(0, 256, (1, cfg.search_size, cfg.search_size, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        z_tokens = TemplateGraph(net)(template)
+        tokens = torch.randn(1, cfg.num_tokens, cfg.embed_dim)
+    gate_out = ["exit_score"] if gated else []
+    plan = [
+        ("template", TemplateGraph(net), (template,), ["template"], ["template_tokens"], None),
+        (
+            "stem",
+            StemGraph(net),
+            (z_tokens, search),
+            ["template_tokens", "search"],
+            ["tokens", *gate_out] if cfg.n_enf in gated else ["tokens"],
+            (0, cfg.n_enf),
+        ),
+    ]
+    for b in range(cfg.n_enf, cfg.depth):
+        outs = ["tokens_out", "exit_score"] if b + 1 in gated else ["tokens_out"]
+        plan.append((f"block_{b}", BlockGraph(net, b), (tokens,), ["tokens"], outs, (b, b + 1)))
+    plan.append(("head", HeadGraph(net), (tokens,), ["tokens"], list(MAP_OUTPUTS), None))
+    for k in range(cfg.n_enf, cfg.depth + 1) if gated else [cfg.depth]:
+        g = DepthGraph(net, k)
+        plan.append((f"depth_{k}", g, (z_tokens, search), ["template_tokens", "search"], g.output_names(), (0, k)))
+    plan.append(("full", FullGraph(net), (template, search), ["template", "search"], list(MAP_OUTPUTS), (0, cfg.depth)))
+    if _trackervit_compatible(net):
+        blob_z = torch.randn(1, 3, cfg.template_size, cfg.template_size)
+        blob_x = torch.randn(1, 3, cfg.search_size, cfg.search_size)
+        plan.append(
+            (
+                "trackervit",
+                TrackerVitGraph(net),
+                (blob_z, blob_x),
+                ["template", "search"],
+                ["output1", "output2", "output3"],
+                (0, cfg.depth),
+            )
+        )
+    return plan
+
+
+def _trackervit_compatible(net: BDTrackNet) -> bool:
+    """cv2.TrackerVit hard-codes 128/256 px crops and 16×16 maps."""
+    c = net.cfg
+    return c.template_size == 128 and c.search_size == 256 and c.feat_size == 16
+
+
+_NOTES = {
+    "template": "once per track: template crop -> template tokens",
+    "stem": "patch embedding and the first n_enf blocks, with the exit score of the first gate",
+    "head": "final norm and the center head",
+    "full": "full depth, no host loop: template and search crops -> maps",
+    "trackervit": "full depth in cv2.TrackerVit's interface (OpenCV blobs, BGR)",
+}
+
+
+def export_graph(
+    module: nn.Module,
+    args: tuple[torch.Tensor, ...],
+    path: Path,
+    input_names: list[str],
+    output_names: list[str],
+    opset: int = OPSET,
+) -> None:
+    """Traces one graph to ``path`` (atomically) with the TorchScript-based exporter."""
+    with atomic_path(path) as tmp, torch.no_grad(), warnings.catch_warnings():
+        # The exporter warns that dynamo=False is deprecated; it is the one OpenCV can run.
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            module,
+            args,
+            str(tmp),
+            dynamo=False,
+            opset_version=opset,
+            input_names=input_names,
+            output_names=output_names,
+            do_constant_folding=True,
+        )
+
+
+def export_onnx(net: BDTrackNet, out_dir: str | Path, opset: int = OPSET) -> Manifest:
+    """Writes every graph as ``<name>.onnx`` and ``manifest.json`` into ``out_dir``.
+
+    Args:
+        net: The network (any device; exported from a CPU copy).
+        out_dir: Target folder (created).
+        opset: ONNX opset.
+
+    Returns:
+        The manifest (also written to ``out_dir/manifest.json``, last).
+    """
+    require("onnx", "ONNX export")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with _cpu_eval(net) as cpu_net:
+        graphs: dict[str, GraphSpec] = {}
+        for name, module, args, in_names, out_names, blocks in graph_plan(cpu_net):
+            module.eval()
+            with torch.no_grad():
+                result = module(*args)
+            result = result if isinstance(result, tuple) else (result,)
+            if len(result) != len(out_names):
+                raise AssertionError(f"graph {name}: {len(result)} outputs but {len(out_names)} names")
+            file = TRACKERVIT_FILE if name == "trackervit" else f"{name}.onnx"
+            export_graph(module, args, out / file, in_names, out_names, opset)
+            note = _NOTES.get(
+                name,
+                f"block {name.split('_')[1]} with the next gate's exit score"
+                if name.startswith("block_")
+                else "stem, blocks and head to this depth, with every exit score and the tokens at every gated depth",
+            )
+            graphs[name] = GraphSpec(
+                file,
+                {n: _spec(a) for n, a in zip(in_names, args, strict=True)},
+                {n: _spec(r) for n, r in zip(out_names, result, strict=True)},
+                blocks,
+                note,
+            )
+            log.info("exported %s", out / file)
+        manifest = Manifest(
+            runtime_format="onnx",
+            model=to_dict(cpu_net.cfg),
+            weights_sha256=weights_sha256(cpu_net),
+            exit_rule=exit_rule(cpu_net),
+            preprocessing=preprocessing(cpu_net),
+            graphs=graphs,
+            root=out,
+        )
+    manifest.write(out)
+    return manifest
+
+
+def export_trackervit(net: BDTrackNet, path: str | Path, opset: int = OPSET) -> Path:
+    """Only the ``cv2.TrackerVit`` ONNX file, at ``path``."""
+    if not _trackervit_compatible(net):
+        c = net.cfg
+        raise ValueError(
+            f"cv2.TrackerVit needs 128/256 px crops and 16x16 maps; model {c.name!r} has "
+            f"{c.template_size}/{c.search_size} px and {c.feat_size}x{c.feat_size}"
+        )
+    with _cpu_eval(net) as cpu_net:
+        blob_z = torch.randn(1, 3, 128, 128)
+        blob_x = torch.randn(1, 3, 256, 256)
+        export_graph(
+            TrackerVitGraph(cpu_net).eval(),
+            (blob_z, blob_x),
+            Path(path),
+            ["template", "search"],
+            ["output1", "output2", "output3"],
+            opset,
+        )
+    return Path(path)

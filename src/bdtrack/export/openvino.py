@@ -1,0 +1,82 @@
+"""The staged export as OpenVINO IR (``.xml`` + ``.bin``), and the OpenVINO compile settings we use.
+
+The IR is converted from the ONNX graphs of :mod:`bdtrack.export.onnx` and keeps fp32 weights; bf16 is a
+compile-time choice (``INFERENCE_PRECISION_HINT``), so one export serves both precisions. The
+``cv2.TrackerVit`` file stays ONNX (it is for OpenCV).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from bdtrack.export import require
+from bdtrack.export.manifest import Manifest
+from bdtrack.export.onnx import OPSET, export_onnx
+from bdtrack.models.bdtrack import BDTrackNet
+
+log = logging.getLogger(__name__)
+
+PRECISIONS = {"fp32": "f32", "bf16": "bf16"}
+
+
+def compile_config(precision: str = "fp32", threads: int | None = None) -> dict[str, Any]:
+    """OpenVINO CPU properties for batch-1 tracking: latency hint, one stream, ``threads`` threads.
+
+    Args:
+        precision: ``fp32`` or ``bf16`` (bf16 runs matmuls and convolutions on AMX/AVX512-bf16 where the
+            CPU has them; OpenVINO falls back to fp32 where it has not).
+        threads: Inference threads; None: OpenVINO's default (all cores).
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"OpenVINO precision {precision!r} is not one of {', '.join(PRECISIONS)}")
+    conf: dict[str, Any] = {
+        "INFERENCE_PRECISION_HINT": PRECISIONS[precision],
+        "PERFORMANCE_HINT": "LATENCY",
+        "NUM_STREAMS": 1,
+    }
+    if threads:
+        conf["INFERENCE_NUM_THREADS"] = int(threads)
+    return conf
+
+
+def export_openvino(net: BDTrackNet, out_dir: str | Path, opset: int = OPSET) -> Manifest:
+    """Writes every graph as ``<name>.xml``/``.bin`` (and ``trackervit.onnx``) plus ``manifest.json``."""
+    require("openvino", "OpenVINO export")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".onnx-", dir=out) as tmp:
+        return onnx_to_openvino(export_onnx(net, tmp, opset), out)
+
+
+def onnx_to_openvino(onnx_manifest: Manifest, out_dir: str | Path) -> Manifest:
+    """Converts an ONNX export (see :func:`bdtrack.export.onnx.export_onnx`) to OpenVINO IR in ``out_dir``."""
+    ov = require("openvino", "OpenVINO export")
+    if onnx_manifest.runtime_format != "onnx":
+        raise ValueError(f"export {onnx_manifest.root} is {onnx_manifest.runtime_format}, not onnx")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    graphs = {}
+    for name, spec in onnx_manifest.graphs.items():
+        src = onnx_manifest.path(name)
+        if name == "trackervit":
+            shutil.copyfile(src, out / spec.file)
+            graphs[name] = spec
+            continue
+        model = ov.convert_model(str(src))
+        xml = out / f"{name}.xml"
+        part = out / f".{name}.part.xml"
+        ov.save_model(model, str(part), compress_to_fp16=False)
+        # The .xml finds its weights by name: move the .bin first, then the .xml.
+        os.replace(part.with_suffix(".bin"), xml.with_suffix(".bin"))
+        os.replace(part, xml)
+        graphs[name] = dataclasses.replace(spec, file=xml.name)
+        log.info("converted %s", xml)
+    manifest = dataclasses.replace(onnx_manifest, runtime_format="openvino", graphs=graphs, root=out)
+    manifest.write(out)
+    return manifest

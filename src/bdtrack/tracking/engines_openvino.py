@@ -1,0 +1,136 @@
+"""OpenVINO runtime for :class:`~bdtrack.tracking.engines_export.ExportedEngine`.
+
+Each graph is compiled on first use (latency hint, one stream, bf16 or fp32 inference precision) with one
+infer request that keeps its own input buffers: the crop is copied into the request's ``search`` tensor,
+the template tokens are bound once per track, and tokens pass from one request to the next as the
+producing request's output tensor (no copy). In bf16 the tokens between graphs travel as bf16, which is
+what the graphs compute in anyway.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from bdtrack.export import require
+from bdtrack.export.manifest import Manifest
+from bdtrack.export.openvino import PRECISIONS, compile_config
+from bdtrack.tracking.engines_export import DepthResult, Maps
+
+_WHAT = "the openvino backend"
+
+
+class OpenVinoGraphs:
+    """The graphs of an export (ONNX or OpenVINO IR), compiled for the CPU.
+
+    Args:
+        manifest: The export.
+        precision: ``fp32`` or ``bf16``.
+        threads: Inference threads; None: OpenVINO's default (all cores).
+    """
+
+    @staticmethod
+    def check(precision: str) -> None:
+        require("openvino", _WHAT)
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision {precision!r} is not one of {', '.join(PRECISIONS)} for {_WHAT}")
+
+    def __init__(self, manifest: Manifest, precision: str = "fp32", threads: int | None = None) -> None:
+        self.check(precision)
+        self._ov = require("openvino", _WHAT)
+        self.manifest = manifest
+        self.precision = precision
+        self.config = compile_config(precision, threads)
+        self._core = self._ov.Core()
+        self._token_type = self._ov.Type.bf16 if precision == "bf16" else self._ov.Type.f32
+        self._requests: dict[str, Any] = {}
+        self._template_tokens: Any = None
+
+    def request(self, name: str) -> Any:
+        """The (compiled on first use) infer request of graph ``name``."""
+        req = self._requests.get(name)
+        if req is None:
+            model = self._core.read_model(str(self.manifest.path(name)))
+            if self.precision == "bf16":
+                model = self._bf16_tokens(model)
+            req = self._core.compile_model(model, "CPU", self.config).create_infer_request()
+            if self._template_tokens is not None and self._has_input(req, "template_tokens"):
+                req.set_tensor("template_tokens", self._template_tokens)
+            self._requests[name] = req
+        return req
+
+    def compile_all(self) -> None:
+        """Compiles every graph now instead of on first use (for benchmarks and servers)."""
+        for name in self.manifest.graphs:
+            if name not in ("full", "trackervit"):
+                self.request(name)
+
+    def _bf16_tokens(self, model: Any) -> Any:
+        """Tokens passed between graphs as bf16: the inputs named ``tokens``, outputs ``tokens*``."""
+        ppp = self._ov.preprocess.PrePostProcessor(model)
+        changed = False
+        for i, port in enumerate(model.inputs):
+            if port.get_any_name() == "tokens":
+                ppp.input(i).tensor().set_element_type(self._token_type)
+                changed = True
+        for i, port in enumerate(model.outputs):
+            if port.get_any_name().startswith("tokens"):
+                ppp.output(i).tensor().set_element_type(self._token_type)
+                changed = True
+        return ppp.build() if changed else model
+
+    @staticmethod
+    def _has_input(req: Any, name: str) -> bool:
+        return any(name in port.get_names() for port in req.model_inputs)
+
+    # ------------------------------------------------------------------ GraphRuntime
+    def set_template(self, template: np.ndarray) -> None:
+        req = self.request("template")
+        req.get_tensor("template").data[...] = template[None]
+        req.infer()
+        # A tensor of its own, so that later template runs cannot change what the per-frame graphs read.
+        self._template_tokens = self._ov.Tensor(np.array(req.get_tensor("template_tokens").data))
+        for other in self._requests.values():
+            if self._has_input(other, "template_tokens"):
+                other.set_tensor("template_tokens", self._template_tokens)
+
+    def _frame_request(self, name: str, search: np.ndarray) -> Any:
+        if self._template_tokens is None:
+            raise RuntimeError("set_template() must run before the first search crop")
+        req = self.request(name)
+        req.get_tensor("search").data[...] = search[None]
+        req.infer()
+        return req
+
+    def depth(self, k: int, search: np.ndarray) -> DepthResult:
+        req = self._frame_request(f"depth_{k}", search)
+        scores = {
+            b: np.float32(req.get_tensor(f"exit_score_{b}").data[0]) for b in self.manifest.gated_blocks if b <= k
+        }
+        return DepthResult(_maps(req), scores, lambda j: req.get_tensor(f"tokens_{j}"))
+
+    def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
+        req = self._frame_request("stem", search)
+        return req.get_tensor("tokens"), _score(req)
+
+    def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
+        req = self.request(f"block_{b}")
+        req.set_tensor("tokens", tokens)
+        req.infer()
+        return req.get_tensor("tokens_out"), _score(req)
+
+    def head(self, tokens: Any) -> Maps:
+        req = self.request("head")
+        req.set_tensor("tokens", tokens)
+        req.infer()
+        return _maps(req)
+
+
+def _maps(req: Any) -> Maps:
+    return Maps(req.get_tensor("score_map").data, req.get_tensor("size_map").data, req.get_tensor("offset_map").data)
+
+
+def _score(req: Any) -> np.float32 | None:
+    names = {n for port in req.model_outputs for n in port.get_names()}
+    return np.float32(req.get_tensor("exit_score").data[0]) if "exit_score" in names else None

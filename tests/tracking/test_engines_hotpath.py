@@ -1,0 +1,56 @@
+"""The tracker's hot path: the crop it hands the engine equals converting the whole frame first."""
+
+import numpy as np
+import pytest
+from tests.conftest import tiny_model_config
+
+from bdtrack.config import TrackConfig
+from bdtrack.models import build_model
+from bdtrack.tracking import Tracker
+from bdtrack.tracking.crops import crop_window, warp_crop
+from bdtrack.tracking.frames import to_rgb
+
+
+def _windows(rng, hw, n=25):
+    h, w = hw
+    for _ in range(n):
+        bw, bh = rng.uniform(4, w / 2), rng.uniform(4, h / 2)
+        # Centres reach past the border so that crops are partly outside the frame.
+        x, y = rng.uniform(-bw, w), rng.uniform(-bh, h)
+        yield crop_window((x, y, bw, bh), 4.0, 64, str(rng.choice(["ostrack", "exact"])))
+
+
+@pytest.mark.parametrize("color", ["bgr", "rgb"])
+def test_search_crop_equals_converting_the_frame_first(color):
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig(color=color))
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (90, 130, 3), dtype=np.uint8)
+    for win in _windows(rng, frame.shape[:2]):
+        crop, hw = tracker._search_crop(frame, win)
+        assert hw == (90, 130)
+        np.testing.assert_array_equal(crop, warp_crop(to_rgb(frame, color), win))
+
+
+def test_other_frames_take_the_general_path_with_the_same_result():
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    rng = np.random.default_rng(1)
+    frame = rng.integers(0, 256, (90, 130, 3), dtype=np.uint8)
+    win = next(_windows(rng, frame.shape[:2]))
+    flipped = frame[:, ::-1]  # not contiguous
+    np.testing.assert_array_equal(tracker._search_crop(flipped, win)[0], warp_crop(to_rgb(flipped), win))
+    gray = frame[:, :, 0].copy()
+    np.testing.assert_array_equal(tracker._search_crop(gray, win)[0], warp_crop(to_rgb(gray), win))
+    with pytest.raises(ValueError, match="dtype float32"):
+        tracker._search_crop(frame.astype(np.float32), win)
+
+
+def test_the_crop_buffer_is_reused():
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    frame = np.random.default_rng(2).integers(0, 256, (90, 130, 3), dtype=np.uint8)
+    tracker.initialize(frame, (40, 30, 20, 16))
+    seen = []
+    run = tracker.engine.run
+    tracker.engine.run = lambda crop: seen.append(crop) or run(crop)
+    tracker.track(frame)
+    tracker.track(frame)
+    assert seen[0] is seen[1] is tracker._search_buf
