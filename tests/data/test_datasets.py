@@ -108,15 +108,25 @@ def test_got10k_layout_errors_name_the_file(tmp_path: Path) -> None:
         got10k.load(tmp_path, "train")
 
 
-def test_got10k_check_reports_missing_middle_frames(tmp_path: Path) -> None:
-    names = write_got10k(tmp_path, num=2)
-    (tmp_path / "train" / names[1] / "00000010.jpg").unlink()
+def test_got10k_check_hook_notes(tmp_path: Path) -> None:
+    write_got10k(tmp_path, num=2, absent={0: [1, 2]})
     seqs = got10k.load(tmp_path, "train")
     report = CheckReport("got10k", str(tmp_path))
     got10k.check(tmp_path, "train", seqs, report)
+    assert report.ok
+    assert report.notes == [
+        f"{tmp_path / 'train' / 'list.txt'} lists 2 sequences; the full GOT-10k train set has 9335",
+        "2 frames are absent, fully covered or have no valid box (not sampled)",
+    ]
+
+
+def test_data_check_cli_names_a_missing_frame(tmp_path: Path) -> None:
+    data_check = pytest.importorskip("bdtrack.cli.data_check")
+    names = write_got10k(tmp_path, num=2)
+    (tmp_path / "train" / names[1] / "00000010.jpg").unlink()
+    report = data_check.check_tree("got10k", str(tmp_path), "train")
     assert not report.ok
-    assert report.problems == [f"{names[1]}: 23 images in {tmp_path / 'train' / names[1]}, annotation has 24 rows"]
-    assert any("full GOT-10k train set has 9335" in n for n in report.notes)
+    assert any(names[1] in p and "00000010.jpg" in p for p in report.problems)
 
 
 # ---------------------------------------------------------------------------------------------- LaSOT

@@ -190,10 +190,8 @@ class EpochSampler(Sampler):
 
 
 def _worker_init(worker_id: int) -> None:
-    import cv2
-
-    # Each worker decodes and warps on one thread; the parallelism is across workers.
-    cv2.setNumThreads(1)
+    # Each worker decodes and warps on one thread; the parallelism is across workers. (OpenCV is set
+    # to one thread in the parent before the fork: changing it in a forked child can deadlock.)
     torch.set_num_threads(1)
 
 
@@ -240,6 +238,13 @@ def build_loader(
     dataset = PairDataset(cfg, srcs, weights, epoch)
     sampler = EpochSampler(cfg.samples_per_epoch, rank, world_size, epoch, start=skip_batches * batch_size)
     workers = cfg.num_workers if num_workers is None else num_workers
+    if workers > 0:
+        import cv2
+
+        # OpenCV's thread pool does not survive fork(): a worker forked while the pool exists can hang
+        # in its first OpenCV call. Shutting the pool down here, before the workers fork, avoids that;
+        # this process then runs OpenCV on one thread too.
+        cv2.setNumThreads(1)
     dev = torch.device(device) if device is not None else torch.device("cpu")
     extra = {"persistent_workers": True, "prefetch_factor": cfg.prefetch_factor} if workers > 0 else {}
     return DataLoader(

@@ -2,8 +2,8 @@
 
 Real training sets are large (TrackingNet has about 14 M frames), so adapters never list frame folders
 at load time: frames are named by the dataset's pattern (``%08d.jpg`` from 1, ``%d.jpg`` from 0, ...)
-and the annotation file gives the length. ``bdtrack data check`` compares those lengths with the files
-that are really there.
+and the annotation file gives the length. Loading checks the first and last frame of each sequence;
+``bdtrack data check`` checks every frame file.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import AnnotationError, read_boxes
-from bdtrack.data.registry import CheckReport, DatasetLayoutError
+from bdtrack.data.registry import DatasetLayoutError
 
 SPLITS_DIR = Path(__file__).resolve().parent.parent / "splits"
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
@@ -81,12 +81,6 @@ def list_images(folder: Path) -> list[Path]:
     """Image files in ``folder`` in natural order."""
     files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
     return sorted(files, key=lambda p: natural_key(p.name))
-
-
-def count_images(folder: Path) -> int:
-    if not folder.is_dir():
-        return 0
-    return sum(1 for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
 
 
 def load_boxes(path: Path) -> np.ndarray:
@@ -161,30 +155,6 @@ def check_first_last(folder: Path, frames: FramePattern, sequence: str) -> None:
                 f"sequence {sequence}: frame {frames[index].name} (number {index + 1} of {len(frames)}, the "
                 f"annotation's length) is missing in {folder}"
             )
-
-
-def check_frame_counts(sequences: list, report: CheckReport, limit: int = 20) -> None:
-    """Adds a problem for every sequence whose folder holds fewer images than its annotation has rows.
-
-    More images than rows is only a note (some datasets ship unannotated trailing frames).
-    """
-    short: list[str] = []
-    extra = 0
-    for seq in sequences:
-        frames = seq.frames
-        if not isinstance(frames, FramePattern):
-            continue
-        found = count_images(frames.folder)
-        if found < len(frames):
-            short.append(f"{seq.name}: {found} images in {frames.folder}, annotation has {len(frames)} rows")
-        elif found > len(frames):
-            extra += 1
-    for line in short[:limit]:
-        report.problems.append(line)
-    if len(short) > limit:
-        report.problems.append(f"... and {len(short) - limit} more sequences with missing frames")
-    if extra:
-        report.notes.append(f"{extra} sequences have more images than annotation rows (the extra ones are unused)")
 
 
 def unknown_split(dataset: str, split: str, known: tuple[str, ...]) -> DatasetLayoutError:

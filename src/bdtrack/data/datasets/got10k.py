@@ -22,7 +22,6 @@ from pathlib import Path
 from bdtrack.data.datasets.common import (
     FramePattern,
     check_first_last,
-    check_frame_counts,
     load_boxes,
     read_flags,
     read_name_list,
@@ -97,8 +96,7 @@ def load(root: Path, split: str = "vottrain") -> list[Sequence]:
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:
-    """Frame files against annotation lengths, and the size of the train list."""
-    check_frame_counts(sequences, report)
+    """The size of the train list and how many frames are hidden (frame files: the generic check)."""
     train_list = Path(root) / "train" / "list.txt"
     if train_list.is_file():
         n = len(read_name_list(train_list))

@@ -19,7 +19,6 @@ from pathlib import Path
 from bdtrack.data.datasets.common import (
     FramePattern,
     check_first_last,
-    check_frame_counts,
     load_boxes,
     natural_key,
     read_flags,
@@ -84,7 +83,6 @@ def load(root: Path, split: str = "train") -> list[Sequence]:
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:
-    check_frame_counts(sequences, report)
     classes = {class_of(s.name) for s in sequences}
     report.notes.append(f"{len(sequences)} sequences in {len(classes)} classes")
     hidden = sum(int((~s.visible).sum()) for s in sequences)  # type: ignore[operator]

@@ -149,11 +149,12 @@ def source_from_spec(
         is_video = spec.is_video if isinstance(spec, TrainDatasetSpec) else True
         source = SequenceSource(spec.name, spec.load(root, split), min_length, min_visible, is_video)
     log.info(
-        "dataset %s (%s) at %s: %d sampleable sequences, %.1f s",
+        "dataset %s (%s) at %s: %d sampleable sequences (%d too short or with too few visible boxes), %.1f s",
         spec.name,
         split,
         root,
         len(source),
+        getattr(source, "dropped", 0),
         time.perf_counter() - start,
     )
     return source

@@ -19,7 +19,6 @@ from pathlib import Path
 from bdtrack.data.datasets.common import (
     FramePattern,
     check_first_last,
-    check_frame_counts,
     load_boxes,
     natural_key,
     read_name_list,
@@ -95,6 +94,5 @@ def load(root: Path, split: str = "TRAIN_0-11") -> list[Sequence]:
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:
-    check_frame_counts(sequences, report)
     invalid = sum(s.invalid_rows for s in sequences)
     report.notes.append(f"{invalid} rows have no positive-area box (not sampled)")
