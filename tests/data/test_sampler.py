@@ -8,7 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from tests.data.fake_trees import write_coco, write_folder, write_got10k, write_lasot, write_trackingnet
+from tests.data.fake_trees import (
+    draw_frame,
+    moving_boxes,
+    write_boxes_txt,
+    write_coco,
+    write_folder,
+    write_got10k,
+    write_lasot,
+    write_trackingnet,
+)
 
 from bdtrack.data.config import DataConfig, DatasetEntry
 from bdtrack.data.sampler import EpochSampler, PairDataset, build_loader, load_sources, sample_frame_pair
@@ -191,3 +200,22 @@ def test_roots_from_the_command_line_win(trees: Path, tmp_path: Path) -> None:
         load_sources(cfg)
     sources, weights = load_sources(cfg, roots={"got10k": str(trees / "got10k")})
     assert len(sources) == 1 and weights.tolist() == [1.0] and len(sources[0]) == 3
+
+
+def test_a_uav123_layout_tree_trains_through_the_benchmark_loader(tmp_path: Path) -> None:
+    benchmarks = pytest.importorskip("bdtrack.evaluation.benchmarks")
+    if "uav123" not in benchmarks.BENCHMARKS:
+        pytest.skip("the uav123 benchmark loader is not registered")
+    for name in ("synth_0000", "synth_0001"):  # the synthetic train split's layout
+        boxes = moving_boxes(24)
+        boxes[3] = np.nan
+        for i in range(24):
+            draw_frame(tmp_path / "data_seq" / "UAV123" / name / f"{i + 1:06d}.jpg", boxes[i])
+        write_boxes_txt(tmp_path / "anno" / "UAV123" / f"{name}.txt", boxes)
+    cfg = DataConfig(
+        datasets=(DatasetEntry("uav123", root=str(tmp_path)),), template_size=32, search_size=64, samples_per_epoch=8
+    )
+    ds = PairDataset(cfg, *load_sources(cfg))
+    origins = [ds.sample_with_origin(0, i)[1] for i in range(40)]
+    assert {o[1] for o in origins} == {"synth_0000", "synth_0001"}
+    assert all(o[0] == "uav123" and 3 not in o[2:] and o[2] < o[3] for o in origins)

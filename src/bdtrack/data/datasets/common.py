@@ -138,8 +138,9 @@ def shipped_split(name: str) -> Path:
 
 
 def split_file(split: str) -> Path | None:
-    """``split`` as a user-supplied list file, when it names one (has a path separator or a suffix)."""
-    if "/" in split or "\\" in split or split.endswith(".txt") or Path(split).expanduser().is_file():
+    """``split`` as a user-supplied list file when it looks like a path (a separator or a suffix such as
+    ``.txt``); ``None`` for split names like ``vottrain`` or ``TRAIN_0-11``."""
+    if "/" in split or "\\" in split or Path(split).suffix:
         path = Path(split).expanduser()
         if not path.is_file():
             raise DatasetLayoutError(f"split file {str(path)!r} does not exist")
@@ -158,4 +159,6 @@ def check_first_last(folder: Path, frames: FramePattern, sequence: str) -> None:
 
 
 def unknown_split(dataset: str, split: str, known: tuple[str, ...]) -> DatasetLayoutError:
-    return DatasetLayoutError(f"unknown {dataset} split {split!r}; known: {', '.join(known)}, or a path to a list file")
+    return DatasetLayoutError(
+        f"unknown {dataset} split {split!r}; known: {', '.join(known)}, or a path to a list file (with a / or a suffix)"
+    )
