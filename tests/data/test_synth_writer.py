@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import sys
 from pathlib import Path
 
 import cv2
@@ -171,10 +170,28 @@ def test_user_folders(tmp_path: Path) -> None:
 
 
 def test_missing_package_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "skimage.data", None)  # import now raises ImportError
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "skimage" else real(name, *a))
     grass = next(s for s in PACKAGE_SOURCES if s.name == "skimage:grass")
     with pytest.raises(SourceError, match=r"scikit-image.*pip install 'bdtrack\[data\]'"):
         grass.load()
+
+
+def test_package_files_read_directly_equal_the_package_api() -> None:
+    import skimage.data
+    from sklearn.datasets import load_sample_image
+
+    from bdtrack.data.synth.sources import _to_bgr
+
+    by_name = {s.name: s for s in PACKAGE_SOURCES}
+    np.testing.assert_array_equal(by_name["skimage:coffee"].load(), _to_bgr(skimage.data.coffee()))
+    np.testing.assert_array_equal(by_name["skimage:grass"].load(), _to_bgr(skimage.data.grass()))
+    np.testing.assert_array_equal(
+        by_name["skimage:motorcycle_right"].load(), _to_bgr(skimage.data.stereo_motorcycle()[1])
+    )
+    np.testing.assert_array_equal(by_name["sklearn:flower.jpg"].load(), _to_bgr(load_sample_image("flower.jpg")))
 
 
 def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

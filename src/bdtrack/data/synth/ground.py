@@ -46,11 +46,6 @@ class Ground:
         s = float(2**level)
         return np.array([[s, 0, self.origin[0]], [0, s, self.origin[1]], [0, 0, 1]], dtype=np.float64)
 
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        h, w = self.levels[0].shape[:2]
-        return self.origin[0], self.origin[1], self.origin[0] + w - 1, self.origin[1] + h - 1
-
 
 def smooth_noise(
     rng: np.random.Generator,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,8 +49,6 @@ class ImageSource:
 
 
 def _require(module: str, package: str):
-    import importlib
-
     try:
         return importlib.import_module(module)
     except ImportError as err:
@@ -70,22 +69,46 @@ def _to_bgr(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2BGR)
 
 
-def _skimage(name: str, pick: int | None = None) -> Callable[[], np.ndarray]:
+def _package_dir(package: str, pip_name: str) -> Path:
+    """The installed package's folder, found without importing it (scikit-learn takes a second to import)."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.origin:
+        raise SourceError(
+            f"the synthetic benchmark needs {pip_name} for its source images ({package} is not installed); "
+            f"install the data extra: {_EXTRA_HINT}"
+        )
+    return Path(spec.origin).parent
+
+
+def _read_file(path: Path) -> np.ndarray | None:
+    return cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
+
+
+def _skimage(name: str, filename: str, pick: int | None = None) -> Callable[[], np.ndarray]:
+    """Reads the file inside the scikit-image wheel directly (the same pixels as ``skimage.data.<name>()``,
+    tested), falling back to the API where a release moved it."""
+
     def load() -> np.ndarray:
+        image = _read_file(_package_dir("skimage", "scikit-image") / "data" / filename)
+        if image is not None:
+            return image
         data = _require("skimage.data", "scikit-image")
         try:
-            image = getattr(data, name)()
-        except (ImportError, ModuleNotFoundError, OSError) as err:
+            out = getattr(data, name)()
+        except (ImportError, OSError) as err:
             raise SourceError(
                 f"scikit-image image {name!r} is not in the installed wheel ({err}); reinstall: {_EXTRA_HINT}"
             ) from None
-        return _to_bgr(image[pick] if pick is not None else image)
+        return _to_bgr(out[pick] if pick is not None else out)
 
     return load
 
 
 def _sklearn(filename: str) -> Callable[[], np.ndarray]:
     def load() -> np.ndarray:
+        image = _read_file(_package_dir("sklearn", "scikit-learn") / "datasets" / "images" / filename)
+        if image is not None:
+            return image
         datasets = _require("sklearn.datasets", "scikit-learn")
         return _to_bgr(datasets.load_sample_image(filename))
 
@@ -93,6 +116,7 @@ def _sklearn(filename: str) -> Callable[[], np.ndarray]:
 
 
 def _pywt_aero() -> np.ndarray:
+    _package_dir("pywt", "PyWavelets")
     pywt_data = _require("pywt.data", "PyWavelets")
     return _to_bgr(pywt_data.aero())
 
@@ -104,25 +128,27 @@ _CCBY = "CC-BY 2.0, (c) danielbuechele / vultilion on Flickr (scikit-learn datas
 # The fixed split partition of the package photos. Both motorcycle views of the stereo pair are one scene,
 # so they sit in the same split.
 PACKAGE_SOURCES: tuple[ImageSource, ...] = (
-    ImageSource("skimage:grass", "texture", "both", _CC0, True, _skimage("grass")),
-    ImageSource("skimage:gravel", "texture", "both", _CC0, True, _skimage("gravel")),
-    ImageSource("skimage:brick", "texture", "both", _CC0, True, _skimage("brick")),
+    ImageSource("skimage:grass", "texture", "both", _CC0, True, _skimage("grass", "grass.png")),
+    ImageSource("skimage:gravel", "texture", "both", _CC0, True, _skimage("gravel", "gravel.png")),
+    ImageSource("skimage:brick", "texture", "both", _CC0, True, _skimage("brick", "brick.png")),
     ImageSource("pywt:aero", "texture", "both", "provenance not documented (PyWavelets)", False, _pywt_aero),
-    ImageSource("skimage:chelsea", "photo", "train", _CC0, True, _skimage("chelsea")),
-    ImageSource("skimage:rocket", "photo", "train", _PD, True, _skimage("rocket")),
-    ImageSource("skimage:camera", "photo", "train", _CC0, True, _skimage("camera")),
-    ImageSource("skimage:coins", "photo", "train", "no known copyright restrictions", True, _skimage("coins")),
+    ImageSource("skimage:chelsea", "photo", "train", _CC0, True, _skimage("chelsea", "chelsea.png")),
+    ImageSource("skimage:rocket", "photo", "train", _PD, True, _skimage("rocket", "rocket.jpg")),
+    ImageSource("skimage:camera", "photo", "train", _CC0, True, _skimage("camera", "camera.png")),
+    ImageSource(
+        "skimage:coins", "photo", "train", "no known copyright restrictions", True, _skimage("coins", "coins.png")
+    ),
     ImageSource(
         "skimage:immunohistochemistry",
         "photo",
         "train",
         "no known copyright restrictions",
         True,
-        _skimage("immunohistochemistry"),
+        _skimage("immunohistochemistry", "ihc.png"),
     ),
     ImageSource("sklearn:china.jpg", "photo", "train", _CCBY, True, _sklearn("china.jpg")),
-    ImageSource("skimage:coffee", "photo", "test", _CC0, True, _skimage("coffee")),
-    ImageSource("skimage:astronaut", "photo", "test", _PD, True, _skimage("astronaut")),
+    ImageSource("skimage:coffee", "photo", "test", _CC0, True, _skimage("coffee", "coffee.png")),
+    ImageSource("skimage:astronaut", "photo", "test", _PD, True, _skimage("astronaut", "astronaut.png")),
     ImageSource("sklearn:flower.jpg", "photo", "test", _CCBY, True, _sklearn("flower.jpg")),
     ImageSource(
         "skimage:motorcycle_left",
@@ -130,7 +156,7 @@ PACKAGE_SOURCES: tuple[ImageSource, ...] = (
         "test",
         "Middlebury 2014 stereo; licence not stated in scikit-image",
         False,
-        _skimage("stereo_motorcycle", 0),
+        _skimage("stereo_motorcycle", "motorcycle_left.png", 0),
     ),
     ImageSource(
         "skimage:motorcycle_right",
@@ -138,7 +164,7 @@ PACKAGE_SOURCES: tuple[ImageSource, ...] = (
         "test",
         "Middlebury 2014 stereo; licence not stated in scikit-image",
         False,
-        _skimage("stereo_motorcycle", 1),
+        _skimage("stereo_motorcycle", "motorcycle_right.png", 1),
     ),
 )
 

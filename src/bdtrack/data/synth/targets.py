@@ -9,7 +9,7 @@ bilinear interpolation of the warp.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -35,7 +35,6 @@ class Sprite:
     outline: np.ndarray
     source: str = ""
     crop: tuple[int, ...] = ()
-    alpha_area: float = field(default=0.0)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -70,7 +69,6 @@ def make_sprite(bgr: np.ndarray, alpha: np.ndarray, outline: np.ndarray, source:
         np.asarray(outline, np.float64).reshape(-1, 2),
         source,
         tuple(int(v) for v in crop),
-        float(a.sum()),
     )
 
 
