@@ -1,4 +1,8 @@
-"""``bdtrack demo``: generate a short clip, track it, write an annotated video and print what happened."""
+"""``bdtrack demo``: generate a synthetic UAV clip, track it, and compare BDTrack with OpenCV's trackers.
+
+No data and no network needed: the clip comes from the synthetic generator (test-split photographs,
+which the bundled model never saw), the model is the one bundled with the package.
+"""
 
 from __future__ import annotations
 
@@ -6,66 +10,100 @@ import argparse
 import time
 from pathlib import Path
 
+PEERS = ("kcf", "csrt")
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="track a short generated clip and report (no data or network needed)")
+    p = sub.add_parser("demo", help="track a generated UAV clip with the bundled model, beside KCF and CSRT")
     p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     p.add_argument("--weights", help="checkpoint to use instead of the bundled model")
-    p.add_argument("--frames", type=int, default=40, help="clip length")
-    p.add_argument("--device", default="cpu", help="device (default: cpu)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=150, help="clip length (default: 150)")
+    p.add_argument("--seed", type=int, default=7, help="generator seed of the clip (test-split photographs)")
+    p.add_argument("--size", default="640x360", help="frame size WxH (default: 640x360)")
+    p.add_argument("--device", default="cpu", help="device for BDTrack (default: cpu)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)
 
 
-def _moving_target_clip(n: int, seed: int):
-    """A textured patch gliding over a textured ground, with its exact boxes."""
-    import cv2
-    import numpy as np
-
-    rng = np.random.default_rng(seed)
-    h, w = 360, 640
-    ground = cv2.GaussianBlur(rng.integers(40, 200, (h, w, 3), dtype=np.uint8), (0, 0), 3)
-    patch = cv2.resize(rng.integers(0, 255, (6, 6, 3), dtype=np.uint8), (36, 28), interpolation=cv2.INTER_NEAREST)
-    frames, boxes = [], []
-    for i in range(n):
-        x = 120 + 7.0 * i + 20 * np.sin(i / 6)
-        y = 150 + 40 * np.sin(i / 9)
-        f = ground.copy()
-        xi, yi = round(x), round(y)
-        f[yi : yi + 28, xi : xi + 36] = patch
-        frames.append(f)
-        boxes.append((xi, yi, 36, 28))
-    return frames, np.asarray(boxes, dtype=np.float64)
+def _run_tracker(tracker, frames, init_box) -> tuple[list, list[int], list[float]]:
+    boxes, blocks, times = [tuple(float(v) for v in init_box)], [], []
+    tracker.initialize(frames[0], init_box)
+    for frame in frames[1:]:
+        t0 = time.perf_counter()
+        res = tracker.track(frame)
+        times.append(time.perf_counter() - t0)
+        boxes.append(res.box)
+        blocks.append(res.exit_layer)
+    return boxes, blocks, times
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+    import torch
 
     from bdtrack.config import TrackConfig
     from bdtrack.data.annotations import write_boxes
+    from bdtrack.data.synth import generate_sequence
+    from bdtrack.evaluation.metrics import score_sequence, summarize
+    from bdtrack.evaluation.peers import OpenCVTracker
+    from bdtrack.evaluation.plots import plot_curves
+    from bdtrack.models.checkpoint import BUNDLED_WEIGHTS, load_model
     from bdtrack.tracking import Tracker
     from bdtrack.tracking.video import VideoWriter, draw_result
 
+    if args.threads:
+        torch.set_num_threads(args.threads)
     out = Path(args.out)
-    frames, gt = _moving_target_clip(args.frames, args.seed)
-    tracker = Tracker.from_weights(args.weights, TrackConfig(), device=args.device)
-    boxes, blocks, times = [gt[0]], [], []
-    with VideoWriter(out / "demo.mp4", 25) as writer:
-        tracker.initialize(frames[0], gt[0])
-        writer.write(draw_result(frames[0].copy(), gt[0]))
-        for f in frames[1:]:
-            t0 = time.perf_counter()
-            res = tracker.track(f)
-            times.append(time.perf_counter() - t0)
-            boxes.append(res.box)
-            blocks.append(res.exit_layer)
-            writer.write(draw_result(f.copy(), res.box, res.score, res.exit_layer))
-    boxes_arr = np.asarray(boxes)
-    write_boxes(out / "boxes.txt", boxes_arr)
-    ctr_err = np.linalg.norm((boxes_arr[:, :2] + boxes_arr[:, 2:] / 2) - (gt[:, :2] + gt[:, 2:] / 2), axis=1)
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    t0 = time.perf_counter()
+    clip = generate_sequence(args.seed, "test", 0, (w, h), args.frames)
+    gt = clip.boxes
     print(
-        f"demo: tracked {len(frames)} generated frames; {len(times) / sum(times):.1f} FPS; "
-        f"mean blocks {np.mean(blocks):.2f}; mean centre error {ctr_err.mean():.1f} px"
+        f"generated a {len(clip.frames)}-frame {w}x{h} clip (seed {args.seed}) in {time.perf_counter() - t0:.1f} s; "
+        f"attributes: {' '.join(k for k, v in clip.attributes.items() if v) or 'none'}"
     )
-    print(f"video: {out / 'demo.mp4'}; boxes: {out / 'boxes.txt'}")
+
+    weights = args.weights or (BUNDLED_WEIGHTS if BUNDLED_WEIGHTS.is_file() else None)
+    net = load_model(weights)
+    source = str(weights) if weights else "untrained network (no bundled model in this build)"
+    runs: dict[str, tuple] = {}
+    for policy in ("dynamic", "full"):
+        tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), device=args.device)
+        runs[f"BDTrack ({policy})"] = _run_tracker(tracker, clip.frames, gt[0])
+    for name in PEERS:
+        runs[f"OpenCV {name.upper()}"] = _run_tracker(OpenCVTracker(name), clip.frames, gt[0])
+
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = {}
+    rows = []
+    for name, (boxes, blocks, times) in runs.items():
+        pred = np.asarray(boxes)
+        write_boxes(out / f"{name.lower().replace(' ', '_').replace('(', '').replace(')', '')}.txt", pred)
+        summary = summarize([score_sequence(pred, gt, name="demo")])
+        summaries[name] = summary
+        fps = len(times) / sum(times)
+        mean_blocks = f"{np.mean(blocks):.2f}" if name.startswith("BDTrack") else "-"
+        rows.append((name, 100 * summary.auc, 100 * summary.precision_20, fps, mean_blocks))
+    plot_curves(summaries, "success", "Success plot of OPE on the demo clip", out / "success.png")
+    plot_curves(summaries, "precision", "Precision plot of OPE on the demo clip", out / "precision.png")
+
+    dyn_boxes, dyn_blocks, _ = runs["BDTrack (dynamic)"]
+    with VideoWriter(out / "demo.mp4", 25) as writer:
+        for i, frame in enumerate(clip.frames):
+            canvas = frame.copy()
+            if np.all(np.isfinite(gt[i])):
+                draw_result(canvas, gt[i], color=(255, 255, 255))
+            for peer, color in zip(PEERS, ((0, 165, 255), (255, 0, 255)), strict=True):
+                draw_result(canvas, runs[f"OpenCV {peer.upper()}"][0][i], color=color)
+            draw_result(canvas, dyn_boxes[i], None, dyn_blocks[i - 1] if i else None, color=(0, 220, 0))
+            writer.write(canvas)
+
+    print(f"model: {source}")
+    print("score convention: bdtrack (success AUC over 21 thresholds, precision at 20 px); FPS: track() calls")
+    print(f"| {'tracker':<18} | {'AUC':>5} | {'P@20':>5} | {'FPS':>7} | {'mean blocks':>11} |")
+    print(f"|{'-' * 20}|{'-' * 7}|{'-' * 7}|{'-' * 9}|{'-' * 13}|")
+    for name, auc, p20, fps, blocks in rows:
+        print(f"| {name:<18} | {auc:5.1f} | {p20:5.1f} | {fps:7.1f} | {blocks:>11} |")
+    print(f"video (white: ground truth, green: BDTrack, orange: KCF, magenta: CSRT): {out / 'demo.mp4'}")
+    print(f"plots: {out / 'success.png'}, {out / 'precision.png'}")
     return 0
