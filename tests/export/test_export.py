@@ -19,6 +19,15 @@ from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD, Normalize
 from bdtrack.tracking.engines_export import ensure_export
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_torch_thread():
+    """Tiny networks: threads only add synchronisation (milliseconds per op on a loaded machine)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def net():
     return varied_exit_net()

@@ -4,6 +4,8 @@ import sys
 
 import numpy as np
 import pytest
+import torch
+from tests.conftest import tiny_model_config
 from tests.export.export_nets import shared_export, test_clip, varied_exit_net
 
 from bdtrack.config import TrackConfig
@@ -13,6 +15,15 @@ from bdtrack.export.manifest import ExportError
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engine import TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_torch_thread():
+    """Tiny networks: threads only add synchronisation (milliseconds per op on a loaded machine)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
@@ -83,8 +94,8 @@ def _crops(net, n=8):
 @pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_every_speculation_outcome_gives_the_host_loop_answer(net, export_dir, backend):
     template, searches = _crops(net)
-    loop = build_export_engine(net, backend, export_dir=export_dir, speculate=False)
-    spec = build_export_engine(net, backend, export_dir=export_dir)
+    loop = build_export_engine(net, backend, export_dir=export_dir, threads=1, speculate=False)
+    spec = build_export_engine(net, backend, export_dir=export_dir, threads=1)
     loop.set_template(template)
     spec.set_template(template)
     for x in searches:
@@ -147,3 +158,29 @@ def test_missing_runtime_says_how_to_install_it(net, export_dir, monkeypatch, ba
     monkeypatch.setitem(sys.modules, module, None)  # makes `import module` fail
     with pytest.raises(MissingDependencyError, match=r"pip install 'bdtrack\[export\]'"):
         Tracker.from_net(net, TrackConfig(), backend=backend, export_dir=export_dir)
+
+
+def test_track_cli_runs_an_exported_backend_from_the_cache(tmp_path, monkeypatch, capsys):
+    import cv2
+
+    from bdtrack.cli.main import main
+    from bdtrack.models import build_model
+    from bdtrack.models.checkpoint import save_model
+
+    monkeypatch.setenv("BDTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    weights = save_model(build_model(tiny_model_config()), tmp_path / "tiny.safetensors")
+    clip = test_clip(5)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(len(clip)):
+        cv2.imwrite(str(frames / f"{i:04d}.png"), clip.frame(i))
+    x, y, w, h = clip.box(0)
+    args = ["track", str(frames), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
+    boxes = []
+    for backend in ("torch", "openvino"):
+        out = tmp_path / f"{backend}.txt"
+        assert main([*args, "--backend", backend, "--boxes", str(out)]) == 0
+        boxes.append(np.loadtxt(out, delimiter=","))
+    assert "tracked 5 frames" in capsys.readouterr().out
+    np.testing.assert_allclose(boxes[1], boxes[0], atol=0.05)
+    assert len(list((tmp_path / "cache" / "exports").glob("*/manifest.json"))) == 1

@@ -56,6 +56,10 @@ def run(args: argparse.Namespace) -> int:
             f"blocks {spec.blocks[0]}-{spec.blocks[1] - 1}" if spec.blocks and spec.blocks[1] > spec.blocks[0] else ""
         )
         print(f"{spec.file:22s} {size / 1e6:7.1f} MB  {blocks:12s} {spec.note}")
+    for name in manifest.data_files:
+        size = (out / name).stat().st_size
+        total += size
+        print(f"{name:22s} {size / 1e6:7.1f} MB  {'':12s} weights shared by the graphs above")
     rule = manifest.exit_rule
     print(f"exit rule: n_enf={rule['n_enf']}, lambda={rule['lambda']}, eps={rule['eps']} (q >= {rule['threshold']:g})")
     print(f"wrote {len(manifest.graphs)} graphs ({total / 1e6:.0f} MB) and {out / 'manifest.json'}")

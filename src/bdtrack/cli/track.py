@@ -22,6 +22,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--boxes", help="write one x,y,w,h line per frame here")
     p.add_argument("--max-frames", type=int, default=0, help="stop after this many frames (0: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--backend",
+        default="torch",
+        choices=("torch", "onnxruntime", "openvino"),
+        help="what runs the network (exported backends cache their export; default: torch)",
+    )
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")
     p.set_defaults(func=run)
 
 
@@ -42,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
         model=args.model,
         device=args.device,
         trust_pickle=args.trust_pickle,
+        backend=args.backend,
+        precision=args.precision,
     )
     source = FrameSource(args.source)
     writer = VideoWriter(args.out, source.fps) if args.out else None

@@ -72,8 +72,9 @@ class _Graph(nn.Module):
         super().__init__()
         self.net = net
         w, b = folded_patch_embedding(net)
-        self.register_buffer("patch_weight", w, persistent=False)
-        self.register_buffer("patch_bias", b, persistent=False)
+        # Parameters, not buffers: the exporter keeps them as initializers, which the export stores once.
+        self.patch_weight = nn.Parameter(w, requires_grad=False)
+        self.patch_bias = nn.Parameter(b, requires_grad=False)
 
     @property
     def cfg(self):

@@ -85,6 +85,7 @@ class Manifest:
     exit_rule: dict[str, Any]
     preprocessing: dict[str, Any]
     graphs: dict[str, GraphSpec]
+    data_files: tuple[str, ...] = ()
     bdtrack_version: str = bdtrack.__version__
     layout_version: int = LAYOUT_VERSION
     root: Path | None = field(default=None, compare=False)
@@ -120,6 +121,7 @@ class Manifest:
             "exit_rule": self.exit_rule,
             "preprocessing": self.preprocessing,
             "graphs": {k: v.to_json() for k, v in self.graphs.items()},
+            "data_files": list(self.data_files),
         }
 
     def write(self, folder: str | Path) -> Path:
@@ -148,13 +150,15 @@ def read_manifest(folder: str | Path) -> Manifest:
             exit_rule=data["exit_rule"],
             preprocessing=data["preprocessing"],
             graphs={k: GraphSpec.from_json(v) for k, v in data["graphs"].items()},
+            data_files=tuple(data.get("data_files", ())),
             bdtrack_version=data.get("bdtrack_version", "?"),
             layout_version=int(data.get("layout_version", 0)),
             root=folder,
         )
     except (KeyError, TypeError, ValueError) as err:
         raise ExportError(f"{str(path)!r} is missing or has a malformed field: {err!r}") from None
-    missing = [g.file for g in manifest.graphs.values() if not (folder / g.file).is_file()]
+    files = [g.file for g in manifest.graphs.values()] + list(manifest.data_files)
+    missing = [f for f in files if not (folder / f).is_file()]
     if missing:
         raise ExportError(f"export {str(folder)!r} is incomplete: missing {', '.join(missing)}")
     return manifest

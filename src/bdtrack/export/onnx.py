@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
 import logging
 import warnings
 from collections.abc import Iterator
@@ -44,6 +45,7 @@ log = logging.getLogger(__name__)
 
 OPSET = 17
 TRACKERVIT_FILE = "trackervit.onnx"
+WEIGHTS_FILE = "weights.bin"
 
 
 def _spec(t: torch.Tensor) -> TensorSpec:
@@ -52,16 +54,23 @@ def _spec(t: torch.Tensor) -> TensorSpec:
 
 @contextlib.contextmanager
 def _cpu_eval(net: BDTrackNet) -> Iterator[BDTrackNet]:
-    """The network in eval mode on the CPU; the caller's module is left as it was."""
-    if next(net.parameters()).device.type != "cpu":
-        yield copy.deepcopy(net).cpu().eval()
-        return
+    """The network in eval mode on the CPU, traced with one thread; the caller's module and thread count
+    are left as they were. (Tracing runs each op once: threads only add synchronisation, which costs
+    milliseconds per op on a loaded machine.)"""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     was_training = net.training
-    net.eval()
+    on_cpu = next(net.parameters()).device.type == "cpu"
     try:
-        yield net
+        if on_cpu:
+            net.eval()
+            yield net
+        else:
+            yield copy.deepcopy(net).cpu().eval()
     finally:
-        net.train(was_training)
+        torch.set_num_threads(threads)
+        if on_cpu:
+            net.train(was_training)
 
 
 def graph_plan(
@@ -189,6 +198,7 @@ def export_onnx(net: BDTrackNet, out_dir: str | Path, opset: int = OPSET) -> Man
                 note,
             )
             log.info("exported %s", out / file)
+        data = share_weights(out, [spec.file for name, spec in graphs.items() if name != "trackervit"])
         manifest = Manifest(
             runtime_format="onnx",
             model=to_dict(cpu_net.cfg),
@@ -196,10 +206,52 @@ def export_onnx(net: BDTrackNet, out_dir: str | Path, opset: int = OPSET) -> Man
             exit_rule=exit_rule(cpu_net),
             preprocessing=preprocessing(cpu_net),
             graphs=graphs,
+            data_files=(data,),
             root=out,
         )
     manifest.write(out)
     return manifest
+
+
+def share_weights(folder: Path, files: list[str], data_file: str = WEIGHTS_FILE, min_bytes: int = 1024) -> str:
+    """Moves the weights of ``files`` into one external-data file that every graph reads from.
+
+    The graphs repeat most weights (each ``depth_k`` holds the stem's, the full graph all of them); stored
+    once, an export takes about the size of one full network instead of eight. Tensors are matched by
+    content (the exporter names folded constants differently in every graph) and aligned to 4 KiB.
+    ``trackervit.onnx`` keeps its weights inside: OpenCV reads it alone.
+
+    Returns:
+        The data file's name (in ``folder``).
+    """
+    onnx = require("onnx", "ONNX export")
+    from onnx import external_data_helper, numpy_helper
+
+    models = {f: onnx.load(str(folder / f)) for f in files}
+    offsets: dict[bytes, tuple[int, int]] = {}
+    with atomic_path(folder / data_file) as tmp, open(tmp, "wb") as blob:
+        for model in models.values():
+            for tensor in model.graph.initializer:
+                raw = numpy_helper.to_array(tensor).tobytes()
+                if len(raw) < min_bytes:
+                    continue
+                key = hashlib.sha256(raw + str((tensor.data_type, tuple(tensor.dims))).encode()).digest()
+                if key not in offsets:
+                    pad = -blob.tell() % 4096
+                    blob.write(b"\0" * pad)
+                    offsets[key] = (blob.tell(), len(raw))
+                    blob.write(raw)
+                offset, length = offsets[key]
+                for field in ("float_data", "int32_data", "int64_data", "double_data"):
+                    tensor.ClearField(field)
+                tensor.raw_data = raw  # the helper insists on raw_data before it points elsewhere
+                external_data_helper.set_external_data(tensor, data_file, offset, length)
+                tensor.ClearField("raw_data")
+                tensor.data_location = onnx.TensorProto.EXTERNAL
+    for f, model in models.items():
+        with atomic_path(folder / f) as tmp:
+            onnx.save(model, str(tmp))
+    return data_file
 
 
 def export_trackervit(net: BDTrackNet, path: str | Path, opset: int = OPSET) -> Path:

@@ -61,6 +61,7 @@ def onnx_to_openvino(onnx_manifest: Manifest, out_dir: str | Path) -> Manifest:
         raise ValueError(f"export {onnx_manifest.root} is {onnx_manifest.runtime_format}, not onnx")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    core = ov.Core()
     graphs = {}
     for name, spec in onnx_manifest.graphs.items():
         src = onnx_manifest.path(name)
@@ -68,7 +69,7 @@ def onnx_to_openvino(onnx_manifest: Manifest, out_dir: str | Path) -> Manifest:
             shutil.copyfile(src, out / spec.file)
             graphs[name] = spec
             continue
-        model = ov.convert_model(str(src))
+        model = core.read_model(str(src))  # the ONNX frontend; several times faster than convert_model
         xml = out / f"{name}.xml"
         part = out / f".{name}.part.xml"
         ov.save_model(model, str(part), compress_to_fp16=False)
@@ -77,6 +78,6 @@ def onnx_to_openvino(onnx_manifest: Manifest, out_dir: str | Path) -> Manifest:
         os.replace(part, xml)
         graphs[name] = dataclasses.replace(spec, file=xml.name)
         log.info("converted %s", xml)
-    manifest = dataclasses.replace(onnx_manifest, runtime_format="openvino", graphs=graphs, root=out)
+    manifest = dataclasses.replace(onnx_manifest, runtime_format="openvino", graphs=graphs, data_files=(), root=out)
     manifest.write(out)
     return manifest
