@@ -20,7 +20,6 @@ data:
   datasets:
     - {name: uav123, split: UAV123}
   samples_per_epoch: 1600
-  max_gap: 100
   template_size: 64
   search_size: 128
   num_workers: 1

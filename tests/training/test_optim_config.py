@@ -56,13 +56,13 @@ def test_amp_modes() -> None:
 
 def test_presets_are_packaged_copies() -> None:
     packaged = REPO / "src" / "bdtrack" / "configs"
-    shipped = sorted(p.name for p in (REPO / "configs").glob("*.yaml"))
-    assert {"bdtrack_deit_tiny.yaml", "bdtrack_vit_tiny.yaml", "baseline_deit_tiny.yaml", "cpu_small.yaml"} <= set(
-        shipped
-    )
-    for name in shipped:
-        assert (packaged / name).read_text() == (REPO / "configs" / name).read_text(), name
-    assert set(preset_names()) >= {n[:-5] for n in shipped}
+    presets = {"bdtrack_deit_tiny", "bdtrack_vit_tiny", "baseline_deit_tiny", "cpu_small"}
+    assert presets <= set(preset_names())
+    for path in packaged.glob("*.yaml"):
+        assert path.read_text() == (REPO / "configs" / path.name).read_text(), path.name
+    # Every run config in configs/ (packaged or not) loads: no unknown keys, sizes consistent.
+    for path in (REPO / "configs").glob("*.yaml"):
+        load_run_config(path)
 
 
 def test_paper_preset_values() -> None:
