@@ -261,7 +261,13 @@ def test_bdtrack_and_peers_end_to_end_with_analysis(tmp_path, capsys):
     assert scores["bdtrack"]["uav123"]["exits"]["frames"] == 10
     assert scores["opencv-csrt"]["uav123"]["speed"]["fps"] > 0
     assert set(scores["opencv-csrt"]["uav123"]["attributes"]) == {"SV", "FM", "CM", "MB"}
-    for png in ("uav123_success.png", "uav123_precision.png", "uav123_MB_success.png", "uav123_cle_square_b.png"):
+    for png in (
+        "uav123_success.png",
+        "uav123_precision.png",
+        "uav123_MB_success.png",
+        "uav123_cle_square_b.png",
+        "uav123_exit_depths.png",
+    ):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     tex = (out / "table.tex").read_text()
     assert "\\multicolumn{2}{c}{UAV123}" in tex and "opencv-csrt" in tex

@@ -7,7 +7,8 @@ tracker's raw results in the standard format are scored the same way.
 
 Writes to ``--out``: ``table.md`` (paper layout, details, attributes), ``table.tex``, ``scores.json``,
 ``<dataset>_success.png`` / ``<dataset>_precision.png``, the same per attribute
-(``<dataset>_<ATTR>_success.png``), and ``<dataset>_cle_<seq>.png`` for ``--cle-sequence``.
+(``<dataset>_<ATTR>_success.png``), ``<dataset>_cle_<seq>.png`` for ``--cle-sequence``, and
+``<dataset>_exit_depths.png`` (the histogram of executed blocks) when the results carry exit files.
 """
 
 from __future__ import annotations
@@ -113,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
     plots: list[Path] = []
     if not args.no_plots:
-        from bdtrack.evaluation.plots import plot_center_error, plot_curves, tracker_colors
+        from bdtrack.evaluation.plots import plot_center_error, plot_curves, plot_exit_histogram, tracker_colors
 
         colors = tracker_colors(list(dict.fromkeys(s.tracker for s in scores)))
         for d in datasets:
@@ -130,6 +131,10 @@ def run(args: argparse.Namespace) -> int:
                 for kind, word in (("success", "Success"), ("precision", "Precision")):
                     title = f"{word} plots of OPE on {labels[d]} – {attr} ({n})"
                     plots.append(plot_curves(per, kind, title, out / f"{_slug(d)}_{_slug(attr)}_{kind}.png", colors))
+            exits = {s.tracker: s.exits.histogram for s in subset if s.exits is not None and s.exits.frames}
+            if exits:
+                title = f"Exit depths on {labels[d]}"
+                plots.append(plot_exit_histogram(exits, title, out / f"{_slug(d)}_exit_depths.png"))
         if args.cle_sequence:
             hits = [(s, q) for s in scores for q in s.sequences if q.name == args.cle_sequence]
             if not hits:

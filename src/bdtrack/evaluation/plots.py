@@ -102,3 +102,28 @@ def plot_center_error(
         return _save(fig, Path(path))
     finally:
         plt.close(fig)
+
+
+def plot_exit_histogram(histograms: Mapping[str, Mapping[int, int]], title: str, path: str | Path) -> Path:
+    """Share of tracked frames per executed block count, one bar group per tracker."""
+    plt = _pyplot()
+    depths = sorted({d for h in histograms.values() for d in h})
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    width = 0.8 / max(len(histograms), 1)
+    for i, (name, hist) in enumerate(histograms.items()):
+        total = sum(hist.values()) or 1
+        shares = [hist.get(d, 0) / total for d in depths]
+        mean = sum(d * n for d, n in hist.items()) / total
+        xs = [d - 0.4 + width * (i + 0.5) for d in depths]
+        ax.bar(xs, shares, width=width, label=f"{name} [mean {mean:.2f}]")
+    ax.set_xticks(depths)
+    ax.set_xlabel("Transformer blocks executed")
+    ax.set_ylabel("Share of frames")
+    ax.set_ylim(0, 1.0)
+    ax.set_title(title)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    try:
+        return _save(fig, Path(path))
+    finally:
+        plt.close(fig)
