@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from tests.conftest import tiny_model_config
 
-from bdtrack.config import TrackConfig
-from bdtrack.export.bench import MovingTargetClip
+from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
 from bdtrack.models import build_model
 from bdtrack.models.bdtrack import BDTrackNet
-from bdtrack.tracking import Tracker
 
 
 def test_clip(frames: int = 20) -> MovingTargetClip:
@@ -21,36 +18,16 @@ def test_clip(frames: int = 20) -> MovingTargetClip:
 test_clip.__test__ = False  # a helper, not a test
 
 
-def varied_exit_net(seed: int = 0, spread: float = 2.0, centre: float = -1.0) -> BDTrackNet:
-    """A random 128/256 px network (6 blocks, d 32, n_enf 2) whose gates exit at different depths.
-
-    Each gate's logit is rescaled to mean ``centre`` and standard deviation ``spread`` over the frames
-    of :func:`test_clip` (measured at full depth), so the cumulative exit score crosses 1 − ε after a
-    varying number of gates. The score head's bias is raised so the top score stays above OpenCV
-    TrackerVit's 0.2 threshold.
-    """
+def varied_exit_net(seed: int = 0) -> BDTrackNet:
+    """A random 128/256 px network (6 blocks, d 32, n_enf 2) whose gates exit at different depths
+    (:func:`bdtrack.export.bench.spread_exit_gates` on :func:`test_clip`). The score head's bias is raised
+    so the top score stays above OpenCV TrackerVit's 0.2 threshold."""
     torch.manual_seed(seed)
     net = build_model(tiny_model_config(template_size=128, search_size=256)).eval()
-    logits: dict[str, list[float]] = {b: [] for b in net.exit_gates}
-    hooks = [
-        g.fc.register_forward_hook(lambda m, i, o, b=b: logits[b].append(float(o.reshape(-1)[0])))
-        for b, g in net.exit_gates.items()
-    ]
-    clip = test_clip()
-    tracker = Tracker.from_net(net, TrackConfig(exit_policy="full"))
-    tracker.initialize(clip.frame(0), clip.box(0))
-    for i in range(1, len(clip)):
-        tracker.track(clip.frame(i))
-    for h in hooks:
-        h.remove()
+    spread_exit_gates(net, test_clip())
     with torch.no_grad():
-        for b, gate in net.exit_gates.items():
-            m, s = float(np.mean(logits[b])), float(np.std(logits[b])) + 1e-6
-            scale = spread / s
-            gate.fc.weight.mul_(scale)
-            gate.fc.bias.copy_(gate.fc.bias * scale - m * scale + centre)
         net.box_head.conv5_ctr.bias.fill_(2.0)
-    return net.eval()
+    return net
 
 
 def shared_export(net: BDTrackNet, tmp_path_factory, runtime_format: str = "onnx"):

@@ -51,6 +51,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=("dynamic", "full"),
         help="comma-separated exit policies (dynamic, full, fixed:k)",
     )
+    p.add_argument(
+        "--spread-gates",
+        action="store_true",
+        help="rescale the exit gates so that exits vary from frame to frame (for random weights; "
+        "changes the network: speed only)",
+    )
     p.add_argument("--no-sweep", action="store_true", help="skip the openvino fixed:k row of every exit depth")
     p.add_argument("--no-opencv", action="store_true", help="skip KCF and CSRT")
     p.add_argument("--export-dir", help="export folder to use (default: the cache)")
@@ -79,6 +85,12 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1 or args.warmup < 0:
         raise ValueError(f"--frames {args.frames} must be >= 1 and --warmup {args.warmup} >= 0")
     net = load_net(args.weights, args.model)
+    weights = args.weights or f"random weights of {args.model} (seed 0)"
+    if args.spread_gates:
+        from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
+
+        spread_exit_gates(net, MovingTargetClip(60, args.size))
+        weights += ", exit gates spread (--spread-gates)"
     cfg = BenchConfig(
         frames=args.frames,
         warmup=args.warmup,
@@ -91,7 +103,6 @@ def run(args: argparse.Namespace) -> int:
         opencv=() if args.no_opencv else ("KCF", "CSRT"),
         export_dir=args.export_dir,
     )
-    weights = args.weights or f"random weights of {args.model} (seed 0)"
     result = run_bench(net, cfg, progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
     result["weights"] = weights
     text = json.dumps(result, indent=1)

@@ -89,6 +89,39 @@ class MovingTargetClip:
             yield self.frame(i)
 
 
+def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -1.0, spread: float = 2.0) -> BDTrackNet:
+    """Rescales each exit gate of a (random) network so that exits vary from frame to frame.
+
+    An untrained gate gives e ≈ 0.5 on every frame, so the rule always exits after the same number of
+    gates. Here each gate's logit is shifted and scaled to mean ``centre`` and standard deviation
+    ``spread`` over the frames of ``clip`` (tracked at full depth), so the cumulative score crosses
+    1 − ε after a varying number of gates. Only for speed and parity checks of random networks: it
+    changes the gates' weights in place.
+    """
+    if net.exit_gates is None:
+        return net
+    logits: dict[str, list[float]] = {b: [] for b in net.exit_gates}
+    hooks = [
+        g.fc.register_forward_hook(lambda m, i, o, b=b: logits[b].append(float(o.reshape(-1)[0])))
+        for b, g in net.exit_gates.items()
+    ]
+    try:
+        tracker = Tracker.from_net(net, TrackConfig(exit_policy="full"), device=str(next(net.parameters()).device))
+        tracker.initialize(clip.frame(0), clip.box(0))
+        for i in range(1, len(clip)):
+            tracker.track(clip.frame(i))
+    finally:
+        for h in hooks:
+            h.remove()
+    with torch.no_grad():
+        for b, gate in net.exit_gates.items():
+            m, s = float(np.mean(logits[b])), float(np.std(logits[b])) + 1e-6
+            scale = spread / s
+            gate.fc.weight.mul_(scale)
+            gate.fc.bias.copy_(gate.fc.bias * scale - m * scale + centre)
+    return net.eval()
+
+
 # ---------------------------------------------------------------------- the machine
 def hardware_info() -> dict[str, Any]:
     """CPU model, core count and matrix-unit flags (from /proc/cpuinfo and ``os``), plus versions."""
@@ -289,6 +322,8 @@ class BenchConfig:
     sweep: bool = True
     opencv: tuple[str, ...] = ("KCF", "CSRT")
     export_dir: str | None = None
+    peak_size: int = 2048
+    peak_repeats: int = 12
 
 
 def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
@@ -297,7 +332,7 @@ def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads:
     from bdtrack.tracking.engines_export import build_export_engine
 
     engine = build_export_engine(net, backend, precision, policy, export_dir, threads=threads)
-    engine.runtime.compile_all()  # no compile inside the timed frames
+    engine.prepare()  # no compile inside the timed frames
     return engine
 
 
@@ -311,7 +346,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     say = progress or (lambda msg: None)
     clip = MovingTargetClip(cfg.frames + cfg.warmup + 1, cfg.size)
     say("matmul peak")
-    peak = matmul_peak(threads)
+    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats)
     macs = {k: macs_at_depth(net, k)[0] for k in exit_depths(net)}
     if net.cfg.depth not in macs:
         macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
@@ -367,6 +402,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         "model": net.cfg.name,
         "gmacs_by_depth": {str(k): v / 1e9 for k, v in sorted(macs.items())},
         "matmul_peak_tflops": peak,
+        "matmul_peak_size": cfg.peak_size,
         "rows": [r.summary() for r in rows],
     }
 
@@ -380,7 +416,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
         f"threads {result['threads']}; torch {hw['torch']}, onnxruntime {hw.get('onnxruntime')}, "
         f"openvino {hw.get('openvino')}, opencv {hw['opencv']}",
-        "matmul peak (2048³, best of 12), TFLOP/s: " + ", ".join(f"{k} {v:.2f}" for k, v in peak.items()),
+        f"matmul peak ({result['matmul_peak_size']}³ matmul, best of several), TFLOP/s: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in peak.items()),
         f"model {result['model']}, GMACs by depth: "
         + ", ".join(f"{k}: {v:.2f}" for k, v in result["gmacs_by_depth"].items()),
         f"clip: {result['clip']['size'][1]}x{result['clip']['size'][0]}, {result['clip']['frames']} timed frames "

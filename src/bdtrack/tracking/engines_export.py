@@ -69,6 +69,8 @@ class GraphRuntime(Protocol):
 
     def head(self, tokens: Any) -> Maps: ...
 
+    def compile(self, graphs: list[str]) -> None: ...
+
 
 class ExportedEngine:
     """The :class:`~bdtrack.tracking.engine.Engine` protocol over an exported network.
@@ -111,6 +113,18 @@ class ExportedEngine:
         self._template_shape = (template, template, 3)
         self._guess = manifest.n_enf if self._gated else self._depth
         self.stats = {"frames": 0, "requests": 0, "hits": 0, "early": 0, "late": 0}
+
+    def graphs_used(self) -> list[str]:
+        """The graphs this policy can run (``compile`` them before timing)."""
+        if self._fixed is not None:
+            return ["template", f"depth_{self._fixed}"]
+        stages = ["stem", *(f"block_{b}" for b in range(self.manifest.n_enf, self._depth)), "head"]
+        depths = [f"depth_{k}" for k in range(self.manifest.n_enf, self._depth + 1)] if self.speculate else []
+        return ["template", *stages, *depths]
+
+    def prepare(self) -> None:
+        """Compiles now every graph the policy can run, instead of on first use."""
+        self.runtime.compile(self.graphs_used())
 
     # ------------------------------------------------------------------ Engine protocol
     def set_template(self, template: np.ndarray) -> None:

@@ -64,10 +64,10 @@ class OnnxRuntimeGraphs:
             self._outputs[name] = [o.name for o in sess.get_outputs()]
         return sess
 
-    def compile_all(self) -> None:
-        for name in self.manifest.graphs:
-            if name not in ("full", "trackervit"):
-                self.session(name)
+    def compile(self, graphs: list[str]) -> None:
+        """Compiles ``graphs`` now instead of on first use (for benchmarks and servers)."""
+        for name in graphs:
+            self.session(name)
 
     def _run(self, name: str, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         sess = self.session(name)

@@ -60,11 +60,10 @@ class OpenVinoGraphs:
             self._requests[name] = req
         return req
 
-    def compile_all(self) -> None:
-        """Compiles every graph now instead of on first use (for benchmarks and servers)."""
-        for name in self.manifest.graphs:
-            if name not in ("full", "trackervit"):
-                self.request(name)
+    def compile(self, graphs: list[str]) -> None:
+        """Compiles ``graphs`` now instead of on first use (for benchmarks and servers)."""
+        for name in graphs:
+            self.request(name)
 
     def _bf16_tokens(self, model: Any) -> Any:
         """Tokens passed between graphs as bf16: the inputs named ``tokens``, outputs ``tokens*``."""

@@ -1,0 +1,102 @@
+"""The speed benchmark's pieces on a tiny network: one run, one table (the timings themselves are not tested)."""
+
+import argparse
+
+import numpy as np
+import pytest
+import torch
+from tests.conftest import tiny_model_config
+
+from bdtrack.cli.bench import _size
+from bdtrack.config import TrackConfig
+from bdtrack.export.bench import (
+    BenchConfig,
+    MovingTargetClip,
+    box_iou,
+    format_table,
+    hardware_info,
+    run_bench,
+    spread_exit_gates,
+)
+from bdtrack.models import build_model
+from bdtrack.tracking import Tracker
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_torch_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_clip_is_deterministic_and_draws_the_target_where_its_box_says():
+    clip = MovingTargetClip(10, (120, 160), (24, 16), seed=3)
+    again = MovingTargetClip(10, (120, 160), (24, 16), seed=3)
+    np.testing.assert_array_equal(clip.frame(7), again.frame(7))
+    x, y, w, h = (int(v) for v in clip.box(7))
+    np.testing.assert_array_equal(clip.frame(7)[y : y + h, x : x + w], clip.patch)
+    assert clip.box(0) != clip.box(5)
+
+
+def test_box_iou():
+    assert box_iou((0, 0, 10, 10), (0, 0, 10, 10)) == 1.0
+    assert box_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150)
+    assert box_iou((0, 0, 10, 10), (20, 20, 5, 5)) == 0.0
+
+
+def test_spread_gates_make_exits_vary():
+    torch.manual_seed(0)
+    net = build_model(tiny_model_config(template_size=128, search_size=256))
+    clip = MovingTargetClip(16, (240, 320), (40, 30), seed=1)
+
+    def exits():
+        tracker = Tracker.from_net(net, TrackConfig())
+        tracker.initialize(clip.frame(0), clip.box(0))
+        return {tracker.track(clip.frame(i)).exit_layer for i in range(1, len(clip))}
+
+    before = exits()  # untrained gates: e ≈ 0.5 everywhere, so (nearly) one depth
+    spread_exit_gates(net, clip)
+    after = exits()
+    assert len(after) >= 3 and len(after) > len(before), (before, after)
+
+
+def test_one_run_gives_one_table_with_every_row(tmp_path):
+    net = build_model(tiny_model_config())
+    cfg = BenchConfig(
+        frames=4,
+        warmup=1,
+        size=(120, 160),
+        backends=("torch", "onnxruntime", "openvino"),
+        precisions=("fp32", "bf16"),
+        policies=("dynamic", "full"),
+        sweep=True,
+        opencv=("KCF",),
+        export_dir=str(tmp_path / "export"),
+    )
+    result = run_bench(net, cfg)
+    names = [r["name"] for r in result["rows"]]
+    assert names[:4] == ["torch fp32 dynamic", "torch fp32 full", "torch bf16 dynamic", "torch bf16 full"]
+    assert "openvino bf16 fixed:2" in names and names[-1] == "KCF"
+    rows = {r["name"]: r for r in result["rows"]}
+    assert "no bf16 kernels" in rows["onnxruntime bf16 full"]["error"]
+    ov = rows["openvino fp32 full"]
+    assert ov["track_ms"]["n"] == 4 and ov["exit_hist"] == {"6": 4} and ov["requests_per_frame"] == 1
+    assert ov["net_ms"]["median"] <= ov["track_ms"]["median"] and ov["fps"] > 0
+    assert ov["iou_vs_torch_fp32"] > 0.99 and ov["same_exit_vs_torch_fp32"] == 1.0
+    assert set(result["matmul_peak_tflops"]) == {"torch_fp32", "torch_bf16", "openvino_fp32", "openvino_bf16"}
+    assert list(result["gmacs_by_depth"]) == ["2", "3", "4", "5", "6"]
+    table = format_table(result)
+    assert table.count("\n| ") == len(result["rows"]) + 1  # header + one line per row
+    assert "AMX-bf16" in table and "n/a: no bf16 kernels" in table
+
+
+def test_hardware_info_names_the_cpu():
+    info = hardware_info()
+    assert info["cpu_count"] >= 1 and isinstance(info["cpu_model"], str) and isinstance(info["amx_bf16"], bool)
+
+
+def test_size_option():
+    assert _size("1280x720") == (720, 1280)
+    with pytest.raises(argparse.ArgumentTypeError, match="WIDTHxHEIGHT"):
+        _size("720p")
