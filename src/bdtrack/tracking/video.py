@@ -2,29 +2,14 @@
 
 from __future__ import annotations
 
-import re
 from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bdtrack.data.frames import IMAGE_SUFFIXES, list_images
 from bdtrack.data.sequence import FrameReadError, read_frame
-
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
-
-
-def _natural_key(path: Path) -> list:
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
-
-
-def list_frames(folder: str | Path) -> list[Path]:
-    """Image files of a folder in numeric order (``2.jpg`` before ``10.jpg``)."""
-    folder = Path(folder)
-    frames = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=_natural_key)
-    if not frames:
-        raise FileNotFoundError(f"folder {str(folder)!r} holds no image files ({', '.join(IMAGE_SUFFIXES)})")
-    return frames
 
 
 class FrameSource:
@@ -46,7 +31,12 @@ class FrameSource:
                 raise FileNotFoundError(f"camera {text} cannot be opened")
         elif Path(text).is_dir():
             self.kind = "folder"
-            self.frames = list_frames(text)
+            # Natural order of the names (``2.jpg`` before ``10.jpg``), every image format OpenCV reads.
+            self.frames = list_images(text, IMAGE_SUFFIXES)
+            if not self.frames:
+                raise FileNotFoundError(
+                    f"folder {str(Path(text))!r} holds no image files ({', '.join(IMAGE_SUFFIXES)})"
+                )
         elif Path(text).is_file():
             self.kind = "video"
             self.capture = cv2.VideoCapture(text)

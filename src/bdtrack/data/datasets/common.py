@@ -19,9 +19,7 @@ from bdtrack.data.annotations import AnnotationError, read_boxes
 from bdtrack.data.registry import DatasetLayoutError
 
 SPLITS_DIR = Path(__file__).resolve().parent.parent / "splits"
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 _SPLIT = re.compile(r"[,\s;]+")
-_DIGITS = re.compile(r"(\d+)")
 
 
 class FramePattern(SequenceABC):
@@ -70,17 +68,6 @@ class FramePattern(SequenceABC):
 
     def __repr__(self) -> str:
         return f"FramePattern({str(self.folder)!r}, {self.pattern!r}, count={self.count}, start={self.start})"
-
-
-def natural_key(name: str) -> list[object]:
-    """Sort key that orders ``img2.jpg`` before ``img10.jpg``."""
-    return [int(part) if part.isdigit() else part.lower() for part in _DIGITS.split(name)]
-
-
-def list_images(folder: Path) -> list[Path]:
-    """Image files in ``folder`` in natural order."""
-    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
-    return sorted(files, key=lambda p: natural_key(p.name))
 
 
 def load_boxes(path: Path) -> np.ndarray:

@@ -21,14 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bdtrack.data.datasets.common import (
-    list_images,
-    load_boxes,
-    natural_key,
-    read_flags,
-    read_name_list,
-    split_file,
-)
+from bdtrack.data.datasets.common import load_boxes, read_flags, read_name_list, split_file
+from bdtrack.data.frames import list_images, natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
 from bdtrack.data.sequence import Sequence
 

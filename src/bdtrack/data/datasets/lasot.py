@@ -20,13 +20,13 @@ from bdtrack.data.datasets.common import (
     FramePattern,
     check_first_last,
     load_boxes,
-    natural_key,
     read_flags,
     read_name_list,
     shipped_split,
     split_file,
     unknown_split,
 )
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
 from bdtrack.data.sequence import Sequence
 

@@ -20,10 +20,10 @@ from bdtrack.data.datasets.common import (
     FramePattern,
     check_first_last,
     load_boxes,
-    natural_key,
     read_name_list,
     split_file,
 )
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
 from bdtrack.data.sequence import Sequence
 

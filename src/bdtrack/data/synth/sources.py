@@ -18,8 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bdtrack.data.frames import IMAGE_SUFFIXES, list_images
+
 SPLITS = ("train", "test")
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 _EXTRA_HINT = "pip install 'bdtrack[data]'"
 
 
@@ -192,7 +193,8 @@ def _folder_images(folder: str | Path, flag: str) -> list[Path]:
     folder = Path(folder).expanduser()
     if not folder.is_dir():
         raise SourceError(f"{flag} {str(folder)!r} is not a folder")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    # Plain name order (not natural order): the order sources are drawn from, kept as generated before.
+    files = list_images(folder, IMAGE_SUFFIXES, order=lambda p: p.name)
     if not files:
         raise SourceError(f"{flag} {str(folder)!r} holds no images ({', '.join(IMAGE_SUFFIXES)})")
     return files

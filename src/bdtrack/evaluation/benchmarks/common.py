@@ -10,11 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import AnnotationError
+from bdtrack.data.frames import frame_number, list_images, number_order
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
 from bdtrack.data.sequence import Sequence
 
-IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp")
-_DIGITS = re.compile(r"(\d+)")
 _SPLIT = re.compile(r"[,\s;]+")
 
 
@@ -29,17 +28,6 @@ def parse_lengths(text: str) -> dict[str, int]:
     return {name: int(value) for name, value in parse_table(text).items()}
 
 
-def natural_key(text: str) -> tuple:
-    """Sorts ``car2`` before ``car10``."""
-    return tuple(int(p) if p.isdigit() else p.lower() for p in _DIGITS.split(text))
-
-
-def frame_number(path: Path) -> int | None:
-    """The last run of digits in a file's stem (``img000123`` → 123), or None."""
-    runs = _DIGITS.findall(path.stem)
-    return int(runs[-1]) if runs else None
-
-
 def require_dir(path: Path, dataset: str, what: str) -> Path:
     if not path.is_dir():
         raise DatasetLayoutError(f"{dataset}: {what} {str(path)!r} is not a folder")
@@ -47,11 +35,9 @@ def require_dir(path: Path, dataset: str, what: str) -> Path:
 
 
 def list_frames(folder: Path) -> list[Path]:
-    """Image files of a folder, sorted by their frame number (then by name); [] when it does not exist."""
-    if not folder.is_dir():
-        return []
-    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_EXTS and p.is_file()]
-    return sorted(files, key=lambda p: (frame_number(p) is None, frame_number(p) or 0, p.name))
+    """The benchmark rule for a frame folder: its images sorted by frame number (files without a number
+    last, ties by name); [] when it does not exist, so ``data check`` and the runner report the sequence."""
+    return list_images(folder, order=number_order, missing_ok=True)
 
 
 def numbered_frames(folder: Path, first: int, count: int, digits: int, ext: str = ".jpg") -> list[Path]:

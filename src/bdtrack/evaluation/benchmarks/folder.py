@@ -11,9 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import AnnotationError, read_boxes
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import DatasetLayoutError, DatasetSpec
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import list_frames, make_sequence, natural_key
+from bdtrack.evaluation.benchmarks.common import list_frames, make_sequence
 
 _ANNOTATIONS = ("groundtruth.txt", "groundtruth_rect.txt")
 

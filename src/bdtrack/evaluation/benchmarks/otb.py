@@ -20,13 +20,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import (
     check_official,
     frames_by_number,
     make_sequence,
-    natural_key,
     parse_table,
 )
 

@@ -25,12 +25,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import (
     check_official,
     make_sequence,
-    natural_key,
     numbered_frames,
     parse_lengths,
     read_flags,

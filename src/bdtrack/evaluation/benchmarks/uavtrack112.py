@@ -15,9 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, natural_key, read_flags
+from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_flags
 
 ATTRIBUTES = ("FM", "LR", "LT", "ARC", "SV", "POC", "FOC", "CM", "OV", "IV", "LI", "VC", "SO")
 

@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, natural_key, read_flags
+from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_flags
 
 ATTRIBUTES = ("ARC", "BC", "CM", "FM", "FOC", "IV", "LR", "OV", "POC", "SOB", "SV", "VC")
 
