@@ -236,6 +236,24 @@ def test_folder_frames_beside_annotation_and_count_mismatch(tmp_path: Path) -> N
         folder.load(tmp_path / "only")
 
 
+def test_one_folder_adapter_serves_training_and_evaluation(tmp_path: Path) -> None:
+    benchmarks = pytest.importorskip("bdtrack.evaluation.benchmarks")
+    assert benchmarks.BENCHMARKS["folder"].load is folder.load_benchmark
+    assert all_datasets()["folder"].load is folder.load_benchmark
+    write_folder(tmp_path, names=("only",))
+    seq_dir = tmp_path / "only"
+    (seq_dir / "absence.label").write_text("\n".join("1" if i == 3 else "0" for i in range(24)))
+    (seq_dir / "attributes.txt").write_text("MB 1\nFM 0\n")
+    (seq_dir / "img" / "frame25.jpg").write_bytes((seq_dir / "img" / "frame24.jpg").read_bytes())
+    (seq,) = folder.load_benchmark(tmp_path)
+    assert len(seq) == 24 and seq.frames[-1].name == "frame24.jpg"  # the frame beyond the last row dropped
+    assert not seq.visible[3] and seq.visible.sum() == 23 and seq.attributes == {"MB": True, "FM": False}
+    with pytest.raises(DatasetLayoutError, match=r"25 frames in .* but 24 rows"):
+        folder.load(tmp_path)
+    with pytest.raises(DatasetLayoutError, match=r"'bench' is not a list file"):
+        folder.load_benchmark(tmp_path, "bench")
+
+
 # ---------------------------------------------------------------------------------------------- sources
 
 

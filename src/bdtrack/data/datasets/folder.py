@@ -8,11 +8,17 @@ Layout (also in ``docs/data.md``)::
     <root>/<sequence>/img/*.jpg          the frames (.jpg, .jpeg, .png, .bmp), in natural order
                                          (frame2 before frame10); or directly in <root>/<sequence>/
     <root>/<sequence>/absence.label      optional: one 0/1 per frame, 1 = target absent
+    <root>/<sequence>/attributes.txt     optional: ``NAME 0|1`` lines (or ``NAME,1``), per-attribute scores
 
-The number of frames must equal the number of annotation rows. Split: empty (every sequence folder
-that holds a ``groundtruth.txt``) or a path to a file of sequence names. The layout is the one the
-``folder`` benchmark loader reads (:mod:`bdtrack.evaluation.benchmarks.folder`), so one tree serves for
-training and for evaluation; this adapter adds ``absence.label``.
+Split: empty (every sequence folder that holds a ``groundtruth.txt``) or a path to a file of sequence
+names. This one implementation serves both registries under the name ``folder``, so one tree serves
+for training and for evaluation:
+
+* training (:func:`load`): the number of frames must equal the number of annotation rows;
+* evaluation and ``bdtrack data check`` (:func:`load_benchmark`, registered by
+  :mod:`bdtrack.evaluation.benchmarks.folder`): frames beyond the last row are dropped and fewer frames
+  than rows are kept as they are, so that the check and the runner report the sequence instead of the
+  whole tree failing to load.
 """
 
 from __future__ import annotations
@@ -40,13 +46,34 @@ def annotation_file(seq_dir: Path) -> Path | None:
     return None
 
 
-def load_sequence(seq_dir: Path, dataset: str = "folder") -> Sequence:
+def read_named_flags(path: Path) -> dict[str, bool]:
+    """``NAME 0|1`` per line (commas allowed), as ``{NAME: flag}``."""
+    flags: dict[str, bool] = {}
+    for lineno, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+        parts = line.replace(",", " ").split()
+        if not parts:
+            continue
+        if len(parts) != 2 or parts[1] not in ("0", "1"):
+            raise DatasetLayoutError(f"{path}:{lineno}: {line.strip()!r} is not 'NAME 0|1'")
+        flags[parts[0]] = parts[1] == "1"
+    return flags
+
+
+def load_sequence(seq_dir: Path, dataset: str = "folder", exact_length: bool = True) -> Sequence:
+    """One sequence folder.
+
+    Args:
+        seq_dir: The folder.
+        dataset: Dataset name recorded in the sequence.
+        exact_length: Raise when the frame count differs from the annotation's rows (training); else
+            drop frames beyond the last row and keep fewer frames as they are (evaluation).
+    """
     gt = annotation_file(seq_dir)
     if gt is None:
         raise DatasetLayoutError(f"sequence folder {seq_dir} has no groundtruth.txt")
     boxes = load_boxes(gt)
     frames = list_images(frame_dir(seq_dir))
-    if len(frames) != len(boxes):
+    if exact_length and len(frames) != len(boxes):
         raise DatasetLayoutError(
             f"sequence {seq_dir.name}: {len(frames)} frames in {frame_dir(seq_dir)} but {len(boxes)} rows in {gt}; "
             f"they must match one to one"
@@ -54,11 +81,12 @@ def load_sequence(seq_dir: Path, dataset: str = "folder") -> Sequence:
     visible = None
     if (seq_dir / "absence.label").is_file():
         visible = read_flags(seq_dir / "absence.label", len(boxes), gt) == 0
-    return Sequence(seq_dir.name, frames, boxes, visible=visible, dataset=dataset)
+    att = seq_dir / "attributes.txt"
+    attributes = read_named_flags(att) if att.is_file() else {}
+    return Sequence(seq_dir.name, frames[: len(boxes)], boxes, visible=visible, attributes=attributes, dataset=dataset)
 
 
-def load(root: Path, split: str = "") -> list[Sequence]:
-    root = Path(root)
+def _names(root: Path, split: str) -> list[str]:
     path = split_file(split) if split else None
     if split and path is None:
         raise DatasetLayoutError(f"folder dataset split {split!r} is not a list file; leave it empty for all sequences")
@@ -67,11 +95,25 @@ def load(root: Path, split: str = "") -> list[Sequence]:
         missing = [n for n in names if not (root / n).is_dir()]
         if missing:
             raise DatasetLayoutError(f"{path} names sequences missing under {root}: {', '.join(missing[:5])}")
-    else:
-        names = sorted((p.name for p in root.iterdir() if p.is_dir() and annotation_file(p)), key=natural_key)
-        if not names:
-            raise DatasetLayoutError(f"no <sequence>/groundtruth.txt under {root} (see docs/data.md for the layout)")
-    return [load_sequence(root / n) for n in names]
+        return names
+    names = sorted((p.name for p in root.iterdir() if p.is_dir() and annotation_file(p)), key=natural_key)
+    if not names:
+        raise DatasetLayoutError(
+            f"folder dataset: no <sequence>/groundtruth.txt under {str(root)!r} (see docs/data.md for the layout)"
+        )
+    return names
+
+
+def load(root: Path, split: str = "") -> list[Sequence]:
+    """The sequences for training: each folder's frame count must equal its annotation's rows."""
+    root = Path(root)
+    return [load_sequence(root / n) for n in _names(root, split)]
+
+
+def load_benchmark(root: Path, split: str = "") -> list[Sequence]:
+    """The sequences for evaluation and ``data check``: frame counts are not enforced (see the module)."""
+    root = Path(root)
+    return [load_sequence(root / n, exact_length=False) for n in _names(root, split)]
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:
