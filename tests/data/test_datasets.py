@@ -16,10 +16,12 @@ from tests.data.fake_trees import (
     write_trackingnet,
 )
 
+from bdtrack.cli import data_check
 from bdtrack.data.datasets import TRAIN_DATASETS, coco, folder, got10k, lasot, trackingnet, train_spec
 from bdtrack.data.datasets.common import SPLITS_DIR, FramePattern
 from bdtrack.data.datasets.source import SequenceSource, source_from_spec
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, all_datasets, resolve_root
+from bdtrack.evaluation.benchmarks import BENCHMARKS
 
 # ---------------------------------------------------------------------------------------------- splits
 
@@ -121,7 +123,6 @@ def test_got10k_check_hook_notes(tmp_path: Path) -> None:
 
 
 def test_data_check_cli_names_a_missing_frame(tmp_path: Path) -> None:
-    data_check = pytest.importorskip("bdtrack.cli.data_check")
     names = write_got10k(tmp_path, num=2)
     (tmp_path / "train" / names[1] / "00000010.jpg").unlink()
     report = data_check.check_tree("got10k", str(tmp_path), "train")
@@ -237,8 +238,7 @@ def test_folder_frames_beside_annotation_and_count_mismatch(tmp_path: Path) -> N
 
 
 def test_one_folder_adapter_serves_training_and_evaluation(tmp_path: Path) -> None:
-    benchmarks = pytest.importorskip("bdtrack.evaluation.benchmarks")
-    assert benchmarks.BENCHMARKS["folder"].load is folder.load_benchmark
+    assert BENCHMARKS["folder"].load is folder.load_benchmark
     assert all_datasets()["folder"].load is folder.load_benchmark
     write_folder(tmp_path, names=("only",))
     seq_dir = tmp_path / "only"
@@ -277,10 +277,7 @@ def test_roots_from_bdtrack_data(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 def test_unknown_dataset_and_benchmark_fallback() -> None:
     with pytest.raises(DatasetLayoutError, match="unknown training dataset 'imagenet'"):
         train_spec("imagenet")
-    benchmarks = pytest.importorskip("bdtrack.evaluation.benchmarks")
-    if "uav123" not in benchmarks.BENCHMARKS:
-        pytest.skip("the uav123 benchmark loader is not registered")
-    assert train_spec("uav123") is benchmarks.BENCHMARKS["uav123"]
+    assert train_spec("uav123") is BENCHMARKS["uav123"]
 
 
 def test_frame_pattern_behaves_as_a_list(tmp_path: Path) -> None:

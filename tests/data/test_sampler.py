@@ -203,9 +203,6 @@ def test_roots_from_the_command_line_win(trees: Path, tmp_path: Path) -> None:
 
 
 def test_a_uav123_layout_tree_trains_through_the_benchmark_loader(tmp_path: Path) -> None:
-    benchmarks = pytest.importorskip("bdtrack.evaluation.benchmarks")
-    if "uav123" not in benchmarks.BENCHMARKS:
-        pytest.skip("the uav123 benchmark loader is not registered")
     for name in ("synth_0000", "synth_0001"):  # the synthetic train split's layout
         boxes = moving_boxes(24)
         boxes[3] = np.nan
