@@ -8,10 +8,28 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
+import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
+
+
+def _temporary_beside(path: Path) -> Path:
+    """A new empty file ``.<name>.<random>.tmp`` beside ``path`` with the mode a plain ``open(path, "w")``
+    would give: the existing file's mode, else 0o666 minus the umask. (``tempfile.mkstemp`` makes 0o600
+    files, which would leave results and checkpoints unreadable to everyone else.)"""
+    for _ in range(100):
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        if path.exists():
+            os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
+        return tmp
+    raise FileExistsError(f"cannot create a temporary file beside {str(path)!r}")
 
 
 @contextlib.contextmanager
@@ -19,9 +37,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yields a temporary path in the target's folder; renames it onto ``path`` on success."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path = _temporary_beside(path)
     try:
         yield tmp_path
         os.replace(tmp_path, path)
