@@ -169,6 +169,16 @@ def test_user_folders(tmp_path: Path) -> None:
         source_pool("test", backgrounds=tmp_path / "missing")
 
 
+def test_bad_requests_name_the_value(tmp_path: Path) -> None:
+    with pytest.raises(SynthError, match="split 'val' is not one of train, test"):
+        generate_sequence(split="val")
+    with pytest.raises(SynthError, match="split 'val' is not one of train, test"):
+        write_benchmark(tmp_path, split="val", n=1)
+    with pytest.raises(SynthError, match="frame size 32x32 is too small"):
+        generate_sequence(1, "test", size=(32, 32))
+    assert not any(tmp_path.iterdir())
+
+
 def test_missing_package_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib.util
 

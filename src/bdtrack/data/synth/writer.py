@@ -95,6 +95,11 @@ class SynthSettings:
         }
 
 
+def _seed(split: str, seed: int | None) -> int:
+    """``seed``, or the split's default; an unknown split is left for :class:`SynthSettings` to refuse."""
+    return DEFAULT_SEEDS.get(split, 0) if seed is None else int(seed)
+
+
 @functools.lru_cache(maxsize=8)
 def _pool(split: str, backgrounds: str | None, objects: str | None) -> SourcePool:
     return source_pool(split, backgrounds, objects)
@@ -167,7 +172,7 @@ def generate_sequence(
     """
     settings = SynthSettings(
         split,
-        DEFAULT_SEEDS[split] if seed is None else int(seed),
+        _seed(split, seed),
         tuple(size),
         int(frames),
         str(backgrounds) if backgrounds else None,
@@ -290,7 +295,7 @@ def write_benchmark(
         raise SynthError(f"workers is {workers}; at least 1 is needed")
     settings = SynthSettings(
         split,
-        DEFAULT_SEEDS[split] if seed is None else int(seed),
+        _seed(split, seed),
         (int(size[0]), int(size[1])),
         int(frames),
         str(Path(backgrounds).expanduser().resolve()) if backgrounds else None,
