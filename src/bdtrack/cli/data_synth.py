@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 
-def _size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` from the command line (an ``argparse`` type; ``bdtrack demo`` uses it too)."""
     parts = text.lower().split("x")
     try:
         w, h = (int(p) for p in parts)
@@ -28,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", choices=("train", "test"), default="test", help="which split (default: test)")
     p.add_argument("--sequences", type=int, default=30, help="number of sequences (default: 30)")
     p.add_argument("--frames", type=int, default=200, help="frames per sequence (default: 200)")
-    p.add_argument("--size", type=_size, default=(640, 360), metavar="WxH", help="frame size (default: 640x360)")
+    p.add_argument("--size", type=parse_size, default=(640, 360), metavar="WxH", help="frame size (default: 640x360)")
     p.add_argument("--seed", type=int, default=None, help="base seed (default: 1000 for train, 2000 for test)")
     p.add_argument("--backgrounds", help="folder of your own ground images (replace the package textures)")
     p.add_argument("--objects", help="folder of your own target photos (PNG alpha is kept as the shape)")

@@ -10,6 +10,8 @@ import argparse
 import time
 from pathlib import Path
 
+from bdtrack.cli.data_synth import parse_size
+
 PEERS = ("kcf", "csrt")
 
 
@@ -19,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--weights", help="checkpoint to use instead of the bundled model")
     p.add_argument("--frames", type=int, default=150, help="clip length (default: 150)")
     p.add_argument("--seed", type=int, default=7, help="generator seed of the clip (test-split photographs)")
-    p.add_argument("--size", default="640x360", help="frame size WxH (default: 640x360)")
+    p.add_argument("--size", type=parse_size, default="640x360", metavar="WxH", help="frame size (default: 640x360)")
     p.add_argument("--device", default="cpu", help="device for BDTrack (default: cpu)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.set_defaults(func=run)
@@ -54,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    w, h = (int(v) for v in args.size.lower().split("x"))
+    w, h = args.size
     t0 = time.perf_counter()
     clip = generate_sequence(args.seed, "test", 0, (w, h), args.frames)
     gt = clip.boxes
