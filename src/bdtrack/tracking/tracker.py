@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from bdtrack.config import TrackConfig
+from bdtrack.models.head import hann_window
 from bdtrack.tracking.crops import clip_box, crop_window, cxcywh_norm_to_image, warp_crop
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.frames import check_box, to_rgb
@@ -37,12 +38,6 @@ class TrackResult:
     box: tuple[float, float, float, float]
     score: float
     exit_layer: int
-
-
-def _hann(size: int) -> np.ndarray:
-    k = np.arange(1, size + 1, dtype=np.float64)
-    w = 0.5 * (1 - np.cos(2 * np.pi * k / (size + 1)))
-    return np.outer(w, w).astype(np.float32)
 
 
 class Tracker:
@@ -175,7 +170,7 @@ class Tracker:
         feat = score_map.shape[-1]
         if self.config.hann_window:
             if self._window is None or self._window.shape != score_map.shape:
-                self._window = _hann(feat)
+                self._window = hann_window(feat).numpy()
             response = score_map * self._window
         else:
             response = score_map
