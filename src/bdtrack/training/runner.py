@@ -163,9 +163,10 @@ class LoaderBatches:
     (workers persist across epochs), re-pointed with ``sampler.set_epoch(epoch, start)`` each epoch.
 
     Pairs depend only on (data.seed, epoch, index) (:mod:`bdtrack.data.sampler`), so a run resumed
-    mid-epoch sees the same batches. The loader gets a private generator: creating an iterator draws a
-    worker base seed from it, and drawing from torch's global generator instead would shift the
-    global stream by a different amount in a resumed run than in an unbroken one.
+    mid-epoch sees the same batches. The loader has a private generator (``build_loader``'s default,
+    seeded with data.seed + rank): creating an iterator draws a worker base seed from it, and drawing
+    from torch's global generator instead would shift the global stream by a different amount in a
+    resumed run than in an unbroken one.
     """
 
     def __init__(self, cfg: RunConfig, info: dist_utils.DistInfo, roots: dict[str, str] | None = None) -> None:
@@ -180,7 +181,6 @@ class LoaderBatches:
             device=info.device,
             sources=load_sources(cfg.data, roots),
         )
-        self.loader.generator = torch.Generator().manual_seed(cfg.data.seed + info.rank)
 
     def __call__(self, epoch: int, start_step: int) -> Any:
         self.loader.sampler.set_epoch(epoch, start_step * self.per_rank)
