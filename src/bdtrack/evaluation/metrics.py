@@ -225,7 +225,7 @@ class SequenceScore:
         return float(self.precision[PRECISION_AT])
 
 
-def _valid_masks(gt: np.ndarray, rule: str, norm_den: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _valid_masks(gt: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         if rule == "wh":
             v = np.isfinite(gt).all(1) & (gt[:, 2] > 0) & (gt[:, 3] > 0)
@@ -314,7 +314,7 @@ def score_sequence(
         pred = pred[:m] if len(pred) > m else np.vstack([pred, np.zeros((m - len(pred), 4))])
     if conv.first_frame_gt:
         pred[0] = gt[0]
-    v_succ, v_prec, v_norm = _valid_masks(gt, conv.valid_rule, conv.norm_denominator)
+    v_succ, v_prec, v_norm = _valid_masks(gt, conv.valid_rule)
     if absent is not None:
         absent = np.asarray(absent, dtype=bool).reshape(-1)
         if absent.shape != (m,):
