@@ -312,11 +312,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 
 def load_config(cls: type[T], path: str | Path, overrides: list[str] | None = None) -> T:
     """Loads a YAML file into ``cls`` and applies dotted overrides."""
-    data = load_yaml(path)
-    try:
-        base = from_dict(cls, data, where=str(path))
-    except ConfigError:
-        raise
+    base = from_dict(cls, load_yaml(path), where=str(path))
     return apply_overrides(cls, base, overrides or [])
 
 

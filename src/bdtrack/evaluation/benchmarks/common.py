@@ -28,12 +28,6 @@ def parse_lengths(text: str) -> dict[str, int]:
     return {name: int(value) for name, value in parse_table(text).items()}
 
 
-def require_dir(path: Path, dataset: str, what: str) -> Path:
-    if not path.is_dir():
-        raise DatasetLayoutError(f"{dataset}: {what} {str(path)!r} is not a folder")
-    return path
-
-
 def list_frames(folder: Path) -> list[Path]:
     """The benchmark rule for a frame folder: its images sorted by frame number (files without a number
     last, ties by name); [] when it does not exist, so ``data check`` and the runner report the sequence."""
