@@ -206,48 +206,14 @@ def test_package_files_read_directly_equal_the_package_api() -> None:
 
 def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "cli"
-    rc = main(
-        [
-            "data",
-            "synth",
-            "--out",
-            str(out),
-            "--split",
-            "train",
-            "--sequences",
-            "1",
-            "--frames",
-            "3",
-            "--size",
-            "128x96",
-            "--seed",
-            "3",
-            "--no-progress",
-        ]
-    )
+    argv = ["data", "synth", "--out", str(out), "--split", "train", "--sequences", "1", "--frames", "3"]
+    argv += ["--size", "128x96", "--seed", "3", "--no-progress"]
+    rc = main(argv)
     assert rc == 0
     text = capsys.readouterr().out
     assert "1 sequences generated" in text and "frames/s" in text
     assert len(read_boxes(out / "anno/UAV123/synth_train_0001.txt")) == 3
-    rc = main(
-        [
-            "data",
-            "synth",
-            "--out",
-            str(out),
-            "--split",
-            "train",
-            "--sequences",
-            "1",
-            "--frames",
-            "3",
-            "--size",
-            "128x96",
-            "--seed",
-            "3",
-            "--no-progress",
-        ]
-    )
+    rc = main(argv)  # the same command again: nothing left to do
     assert rc == 0 and "0 sequences generated, 1 already complete" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["data", "synth", "--out", str(out), "--size", "128by96"])
