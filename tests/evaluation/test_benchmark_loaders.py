@@ -297,3 +297,21 @@ def test_folder_layout_img_subfolder_or_flat_and_attributes(tmp_path):
 def test_every_benchmark_names_the_problem_on_an_empty_tree(tmp_path, name):
     with pytest.raises(DatasetLayoutError, match=name.split("_")[0]):
         BENCHMARKS[name].load(tmp_path, BENCHMARKS[name].splits[0])
+
+
+def test_check_official_names_the_first_few_of_each_problem():
+    from bdtrack.data.sequence import Sequence
+    from bdtrack.evaluation.benchmarks.common import check_official
+
+    ones = np.ones((3, 4))
+    seqs = [Sequence(f"s{i}", [], ones) for i in range(6)] + [Sequence(f"x{i}", [], ones) for i in range(10)]
+    report = CheckReport("demo", ".")
+    check_official(report, seqs, {f"s{i}": 4 for i in range(12)}, "DEMO")
+    wrong = "; ".join(f"s{i} has 3 frames, official 4" for i in range(5))
+    assert report.problems == [
+        f"6 sequences differ from the official DEMO lengths: {wrong} ...",
+        "6 of the 12 official DEMO sequences are missing: s6, s7, s8, s9, s10, s11",
+    ]
+    assert report.notes == [
+        "10 sequences are not in the official DEMO list: " + ", ".join(f"x{i}" for i in range(8)) + " ..."
+    ]

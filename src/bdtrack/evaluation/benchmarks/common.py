@@ -116,6 +116,11 @@ def sequence_lengths(sequences: Iterable[Sequence]) -> dict[str, int]:
     return {s.name: len(s.boxes) for s in sequences}
 
 
+def _first(items: list[str], limit: int, sep: str = ", ") -> str:
+    """The first ``limit`` items joined, with `` ...`` when there are more."""
+    return sep.join(items[:limit]) + (" ..." if len(items) > limit else "")
+
+
 def check_official(
     report: CheckReport,
     sequences: list[Sequence],
@@ -144,24 +149,16 @@ def check_official(
     wrong = [f"{n} has {have[n]} frames, official {official[n]}" for n in known if have[n] != official[n]]
     if wrong:
         report.problems.append(
-            f"{len(wrong)} sequences differ from the official {label} lengths: "
-            + "; ".join(wrong[:5])
-            + (" ..." if len(wrong) > 5 else "")
+            f"{len(wrong)} sequences differ from the official {label} lengths: {_first(wrong, 5, '; ')}"
         )
     missing = [n for n in official if n not in have]
     if missing:
         report.problems.append(
-            f"{len(missing)} of the {len(official)} official {label} sequences are missing: "
-            + ", ".join(missing[:8])
-            + (" ..." if len(missing) > 8 else "")
+            f"{len(missing)} of the {len(official)} official {label} sequences are missing: {_first(missing, 8)}"
         )
     extra = [n for n in have if n not in official]
     if extra:
-        report.notes.append(
-            f"{len(extra)} sequences are not in the official {label} list: "
-            + ", ".join(extra[:8])
-            + (" ..." if len(extra) > 8 else "")
-        )
+        report.notes.append(f"{len(extra)} sequences are not in the official {label} list: {_first(extra, 8)}")
     if not wrong and not missing:
         report.notes.append(
             f"all {len(official)} official {label} sequences present with their official "
