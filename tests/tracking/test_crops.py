@@ -47,6 +47,12 @@ def test_warp_matches_crop_pad_resize():
     warped = warp_crop(image, win)
     assert warped.shape == (32, 32, 3)
     assert np.abs(warped.astype(int) - reference.astype(int)).max() <= 1
+    # Enlarging (side 22 → 64): the same inside; only the outermost ring reads the image beyond the crop.
+    win = crop_window((30, 20, 10, 12), 2.0, 64, "ostrack")
+    x0, y0, side = int(win.x0), int(win.y0), int(win.side)
+    reference = cv2.resize(image[y0 : y0 + side, x0 : x0 + side], (64, 64), interpolation=cv2.INTER_LINEAR)
+    diff = np.abs(warp_crop(image, win).astype(int) - reference.astype(int))
+    assert diff[1:-1, 1:-1].max() <= 1 and diff.max() > 1
 
 
 def test_warp_places_a_marked_pixel_where_the_map_says():

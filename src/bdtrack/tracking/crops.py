@@ -7,7 +7,10 @@ pixels, with the continuous convention: a box covers [x, x + w).
 Crop modes:
 
 * ``ostrack``: side = ceil(sqrt(w·h)·factor), origin rounded to whole pixels, as OSTrack's
-  ``sample_target`` (crop, zero-pad, ``cv2.resize``). The warp below reproduces that resize exactly.
+  ``sample_target`` (crop, zero-pad, ``cv2.resize``). The warp below has that resize's geometry (pixel
+  centres aligned); its values agree within one grey level (fixed-point rounding), except that when a
+  crop is enlarged its outermost output pixels blend in the image just beyond the crop, where
+  ``cv2.resize`` repeats the crop's edge.
 * ``exact``: side = sqrt(w·h)·factor and a sub-pixel origin.
 
 In both modes the map back from crop to image uses the crop's true origin. (OSTrack maps back with
