@@ -142,6 +142,14 @@ def test_pretrained_errors_name_the_file(tmp_path):
         load_pretrained_backbone(net, tmp_path / "wide.pth")
 
 
+@pytest.mark.parametrize("name", ["bad.safetensors", "bad.npz"])
+def test_unreadable_safetensors_and_npz_name_the_file(tmp_path, name):
+    bad = tmp_path / name
+    bad.write_bytes(b"not a weights file")
+    with pytest.raises(PretrainedError, match=rf"pretrained weights '.*{name}' cannot be read"):
+        load_pretrained_backbone(build_model(tiny_model_config()), bad)
+
+
 @pytest.mark.skipif(importlib.util.find_spec("timm") is None, reason="timm is not installed")
 def test_block_outputs_match_timm_deit_tiny():
     import timm

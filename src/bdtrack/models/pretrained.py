@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,12 +47,20 @@ def read_pretrained(path: str | Path) -> dict[str, torch.Tensor]:
     if not path.is_file():
         raise PretrainedError(f"pretrained weights {str(path)!r} do not exist")
     if path.suffix == ".npz":
-        with np.load(path) as data:
-            return _from_augreg({k: data[k] for k in data.files}, path)
+        try:
+            with np.load(path) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:  # not an npz, or pickled objects
+            raise PretrainedError(f"pretrained weights {str(path)!r} cannot be read as .npz: {err}") from None
+        return _from_augreg(arrays, path)
     if path.suffix == ".safetensors":
+        from safetensors import SafetensorError
         from safetensors.torch import load_file
 
-        state = load_file(str(path))
+        try:
+            state = load_file(str(path))
+        except (SafetensorError, OSError, ValueError) as err:
+            raise PretrainedError(f"pretrained weights {str(path)!r} cannot be read as safetensors: {err}") from None
     else:
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
