@@ -118,6 +118,8 @@ class TrackConfig:
         search_factor: Search crop side over sqrt(w·h).
         crop_mode: ``ostrack`` (integer crop: side ceil(sqrt(wh)·f), origin rounded, as the lineage) or
             ``exact`` (sub-pixel crop and exact inverse map-back) [choice: default is the lineage's].
+        map_back: ``crop`` (through the crop's true origin) or ``ostrack`` (through ``cx_prev − side/2``,
+            which is off by the origin's rounding in ``ostrack`` crop mode, as OSTrack/AVTrack do) [choice].
         hann_window: Multiply the score map by the centred Hann window.
         clip_margin: Keep at least this many pixels of the box inside the image.
         exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
@@ -128,6 +130,7 @@ class TrackConfig:
     template_factor: float = 2.0
     search_factor: float = 4.0
     crop_mode: str = "ostrack"
+    map_back: str = "crop"
     hann_window: bool = True
     clip_margin: float = 10.0
     exit_policy: str = "dynamic"
@@ -136,6 +139,7 @@ class TrackConfig:
 
     def __post_init__(self) -> None:
         _check_choice("track.crop_mode", self.crop_mode, ("ostrack", "exact"))
+        _check_choice("track.map_back", self.map_back, ("crop", "ostrack"))
         _check_choice("track.color", self.color, ("bgr", "rgb"))
         parse_exit_policy(self.exit_policy, source="track.exit_policy")
         for key in ("template_factor", "search_factor"):

@@ -121,3 +121,17 @@ def test_a_degenerate_network_output_keeps_the_previous_box(tiny_cfg):
     t = Tracker.from_net(net)
     t.initialize(_frame(), (40, 30, 20, 16))
     assert t.track(_frame()).box == (40.0, 30.0, 20.0, 16.0)
+
+
+def test_ostrack_map_back_differs_by_the_origin_rounding(tiny_cfg):
+    # Box centre 205.3: the search crop (side ceil(sqrt(10·10)·4) = 40) starts at round(185.3) = 185, while
+    # OSTrack maps back through 205.3 − 20 = 185.3: the same prediction lands 0.3 px apart.
+    net = build_model(tiny_cfg)
+    a = Tracker.from_net(net, TrackConfig(map_back="crop", hann_window=False))
+    b = Tracker.from_net(net, TrackConfig(map_back="ostrack", hann_window=False))
+    f = _frame(400, 400)
+    for t in (a, b):
+        t.initialize(f, (200.3, 200.0, 10.0, 10.0))
+    ra, rb = a.track(f), b.track(f)
+    assert rb.box[0] - ra.box[0] == pytest.approx(0.3, abs=1e-9)
+    assert rb.box[1] == pytest.approx(ra.box[1], abs=1e-9) and rb.box[2:] == ra.box[2:]

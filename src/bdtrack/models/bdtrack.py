@@ -118,7 +118,7 @@ class BDTrackNet(nn.Module):
             if self.exit_gates is not None and gate_pos >= 0 and bool(active.any()):
                 # Gates are evaluated for the samples still running, as the exit rule would see them.
                 rows = active.nonzero(as_tuple=True)[0]
-                e = self.exit_gates[str(blk_idx)](x[rows] if b > 1 else x)
+                e = self.exit_gates[str(blk_idx)](x[rows, :, :1] if b > 1 else x)  # the gate reads channel 0 only
                 exit_scores = exit_scores.index_put((rows, torch.full_like(rows, gate_pos)), e.to(exit_scores.dtype))
                 exit_mask[rows, gate_pos] = True
                 if use_rule:

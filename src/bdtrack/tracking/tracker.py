@@ -18,7 +18,7 @@ import torch
 
 from bdtrack.config import TrackConfig
 from bdtrack.models.head import hann_window
-from bdtrack.tracking.crops import clip_box, crop_window, cxcywh_norm_to_image, warp_crop
+from bdtrack.tracking.crops import CropWindow, clip_box, crop_window, cxcywh_norm_to_image, warp_crop
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.frames import check_box, to_rgb
 
@@ -180,6 +180,11 @@ class Tracker:
         ox, oy = out.offset_map[:, iy, ix]
         pred = np.array([(ix + ox) / feat, (iy + oy) / feat, w, h], dtype=np.float64)
         score = float(np.max(score_map))
+        if self.config.map_back == "ostrack":
+            # OSTrack's map-back: through cx_prev − side/2, not through the crop's rounded origin.
+            x, y, w_prev, h_prev = self._box
+            half = 0.5 * win.side
+            win = CropWindow(x + 0.5 * w_prev - half, y + 0.5 * h_prev - half, win.side, win.out_size)
         box = cxcywh_norm_to_image(pred, win)
         if not np.all(np.isfinite(box)) or box[2] <= 0 or box[3] <= 0:
             # A degenerate prediction keeps the previous box: the tracker never emits NaN.

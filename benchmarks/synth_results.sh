@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The README's synthetic-benchmark results, from scratch: generate the splits, train the bundled model and
+# its no-L_br twin (same seed, same budget), evaluate them and the OpenCV peers, analyse.
+# Usage: benchmarks/synth_results.sh WORK_DIR [STEP...]   steps: data train eval analyze (default: all)
+# Every step resumes or skips what is done, so the script can be rerun after an interruption.
+set -euo pipefail
+work=${1:?usage: $0 WORK_DIR [data|train|eval|analyze ...]}
+shift
+steps=${*:-data train eval analyze}
+bd=${BDTRACK:-bdtrack}
+train_root=$work/synth_train
+test_root=$work/synth_test
+results=$work/results
+
+for step in $steps; do
+  case $step in
+  data)
+    $bd data synth --out "$train_root" --split train --sequences 80 --frames 200 --workers 1 --no-progress
+    $bd data synth --out "$test_root" --split test --sequences 30 --frames 200 --workers 1 --no-progress
+    ;;
+  train)
+    # The two runs share the machine: one thread each (train.threads in the preset).
+    for variant in mbrv nombrv; do
+      extra=()
+      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
+      resume=()
+      [ -d "$work/runs/synth_$variant/checkpoints" ] && resume=(--resume auto)
+      $bd train configs/synth_bundled.yaml "data.datasets=[{name: uav123, root: $train_root}]" \
+        train.progress=false "${extra[@]}" --out "$work/runs/synth_$variant" "${resume[@]}" &
+    done
+    wait
+    $bd export-weights "$work/runs/synth_mbrv" "$work/bdtrack_synth.safetensors" --half
+    $bd export-weights "$work/runs/synth_nombrv" "$work/bdtrack_synth_nombrv.safetensors" --half
+    ;;
+  eval)
+    # BDTrack alone on the machine, one process, 2 threads: the FPS numbers of the README.
+    for policy in dynamic full; do
+      $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth.safetensors" \
+        --exit-policy $policy --device cpu --threads 2 --no-progress --out "$results/BDTrack-$policy/uav123"
+    done
+    $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth_nombrv.safetensors" \
+      --device cpu --threads 2 --no-progress --out "$results/BDTrack-noLbr-dynamic/uav123"
+    for peer in kcf csrt mil mosse medianflow tld boosting; do
+      $bd eval --dataset uav123 --root "$test_root" --tracker opencv:$peer --threads 1 --no-progress \
+        --out "$results/OpenCV-$peer/uav123"
+    done
+    ;;
+  analyze)
+    $bd analyze "$results" --dataset uav123 --root "$test_root" --out "$work/analysis" --cle-sequence synth_test_0000
+    ;;
+  *)
+    echo "unknown step $step (data, train, eval, analyze)" >&2
+    exit 2
+    ;;
+  esac
+done
