@@ -258,3 +258,16 @@ def test_ostrack_style_checkpoint_needs_trust_pickle(tmp_path):
     loaded = load_model(path, model=cfg, trust_pickle=True)
     for k, v in net.state_dict().items():
         assert torch.equal(loaded.state_dict()[k], v), k
+
+
+@pytest.mark.parametrize("suffix", [".pt", ".safetensors"])
+def test_saved_models_are_readable_by_others(tmp_path, suffix):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        path = save_model(build_model(tiny_model_config()), tmp_path / f"m{suffix}")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644

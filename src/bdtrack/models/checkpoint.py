@@ -29,7 +29,7 @@ import bdtrack
 from bdtrack.config import ModelConfig, from_dict, to_dict
 from bdtrack.models import build_model, model_config
 from bdtrack.models.bdtrack import BDTrackNet
-from bdtrack.utils.io import atomic_path, atomic_write
+from bdtrack.utils.io import atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -77,10 +77,11 @@ def save_model(
         **(extra_metadata or {}),
     }
     if path.suffix == ".safetensors":
-        from safetensors.torch import save_file
+        from safetensors.torch import save
 
-        with atomic_path(path) as tmp:
-            save_file(state, str(tmp), metadata=meta)
+        # Serialised in memory and written by us: safetensors' own file writer leaves a 0600 file.
+        data = save(state, metadata=meta)
+        atomic_write(path, lambda f: f.write(data))
     elif path.suffix in (".pt", ".pth"):
         payload = {
             **{k: v for k, v in meta.items() if k != "model_config"},
