@@ -54,3 +54,31 @@ def test_the_crop_buffer_is_reused():
     tracker.track(frame)
     tracker.track(frame)
     assert seen[0] is seen[1] is tracker._search_buf
+
+
+def test_decode_gives_the_same_box_as_the_array_formula():
+    from bdtrack.tracking.crops import clip_box, cxcywh_norm_to_image
+    from bdtrack.tracking.engine import EngineOutput
+
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    tracker._box = np.array([40.0, 30.0, 20.0, 16.0])
+    rng = np.random.default_rng(5)
+    window = None
+    for _ in range(200):
+        out = EngineOutput(
+            rng.random((16, 16), np.float32),
+            rng.random((2, 16, 16), np.float32),
+            rng.normal(0.5, 0.5, (2, 16, 16)).astype(np.float32),
+            6,
+        )
+        win = next(_windows(rng, (90, 130), 1))
+        box, score = tracker._decode(out, win, (90, 130))
+        # The formula before the decode was rewritten with scalars: one small float64 array.
+        window = tracker._window if window is None else window
+        iy, ix = divmod(int(np.argmax(out.score_map * window)), 16)
+        w, h = out.size_map[:, iy, ix]
+        ox, oy = out.offset_map[:, iy, ix]
+        pred = np.array([(ix + ox) / 16, (iy + oy) / 16, w, h], dtype=np.float64)
+        want = clip_box(cxcywh_norm_to_image(pred, win), (90, 130), 10.0)
+        np.testing.assert_array_equal(box, want)
+        assert score == float(np.max(out.score_map))

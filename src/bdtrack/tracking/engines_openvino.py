@@ -45,6 +45,7 @@ class OpenVinoGraphs:
         self._core = self._ov.Core()
         self._token_type = self._ov.Type.bf16 if precision == "bf16" else self._ov.Type.f32
         self._requests: dict[str, Any] = {}
+        self._gated_out: dict[str, bool] = {}
         self._template_tokens: Any = None
 
     def request(self, name: str) -> Any:
@@ -57,6 +58,7 @@ class OpenVinoGraphs:
             req = self._core.compile_model(model, "CPU", self.config).create_infer_request()
             if self._template_tokens is not None and self._has_input(req, "template_tokens"):
                 req.set_tensor("template_tokens", self._template_tokens)
+            self._gated_out[name] = any("exit_score" in port.get_names() for port in req.model_outputs)
             self._requests[name] = req
         return req
 
@@ -111,13 +113,16 @@ class OpenVinoGraphs:
 
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
         req = self._frame_request("stem", search)
-        return req.get_tensor("tokens"), _score(req)
+        return req.get_tensor("tokens"), self._score("stem", req)
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
         req = self.request(f"block_{b}")
         req.set_tensor("tokens", tokens)
         req.infer()
-        return req.get_tensor("tokens_out"), _score(req)
+        return req.get_tensor("tokens_out"), self._score(f"block_{b}", req)
+
+    def _score(self, name: str, req: Any) -> np.float32 | None:
+        return np.float32(req.get_tensor("exit_score").data[0]) if self._gated_out[name] else None
 
     def head(self, tokens: Any) -> Maps:
         req = self.request("head")
@@ -128,8 +133,3 @@ class OpenVinoGraphs:
 
 def _maps(req: Any) -> Maps:
     return Maps(req.get_tensor("score_map").data, req.get_tensor("size_map").data, req.get_tensor("offset_map").data)
-
-
-def _score(req: Any) -> np.float32 | None:
-    names = {n for port in req.model_outputs for n in port.get_names()}
-    return np.float32(req.get_tensor("exit_score").data[0]) if "exit_score" in names else None

@@ -176,10 +176,16 @@ class Tracker:
             response = score_map
         idx = int(np.argmax(response))
         iy, ix = divmod(idx, feat)
-        w, h = out.size_map[:, iy, ix]
-        ox, oy = out.offset_map[:, iy, ix]
-        pred = np.array([(ix + ox) / feat, (iy + oy) / feat, w, h], dtype=np.float64)
-        score = float(np.max(score_map))
+        size, offset = out.size_map, out.offset_map
+        # Scalars rather than small arrays (the centre still computed in the maps' dtype): right after the
+        # network, with cold caches, every small numpy array costs microseconds.
+        pred = (
+            float((ix + offset[0, iy, ix]) / feat),
+            float((iy + offset[1, iy, ix]) / feat),
+            float(size[0, iy, ix]),
+            float(size[1, iy, ix]),
+        )
+        score = float(score_map.max())
         if self.config.map_back == "ostrack":
             # OSTrack's map-back: through cx_prev − side/2, not through the crop's rounded origin.
             x, y, w_prev, h_prev = self._box
