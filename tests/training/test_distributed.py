@@ -13,7 +13,6 @@ import yaml
 from tests.training.got10k_tree import write_got10k_tree
 from tests.training.train_helpers import tiny_run
 
-from bdtrack.cli.main import main
 from bdtrack.config import to_dict
 from bdtrack.data.config import DatasetEntry
 from bdtrack.models import build_model
@@ -64,8 +63,17 @@ def _launch_two(config: Path, out: Path) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
 
 
+def _launch_one(config: Path, out: Path) -> subprocess.CompletedProcess:
+    # In its own process as the pair is: training in the pytest process after the rest of the suite has
+    # loaded OpenVINO, ONNX Runtime and OpenCV's DNN crashed it (a segfault inside native code).
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO / "src")}
+    cmd = [sys.executable, "-m", "bdtrack", "train", str(config), "--out", str(out)]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
+
+
 def test_two_processes_match_one(ddp_config: Path, tmp_path: Path) -> None:
-    assert main(["train", str(ddp_config), "--out", str(tmp_path / "one")]) == 0
+    proc = _launch_one(ddp_config, tmp_path / "one")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     proc = _launch_two(ddp_config, tmp_path / "two")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     one = load_training_checkpoint(latest_checkpoint(tmp_path / "one"))
