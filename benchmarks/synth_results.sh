@@ -29,17 +29,29 @@ for step in $steps; do
         train.progress=false "${extra[@]}" --out "$work/runs/synth_$variant" "${resume[@]}" &
     done
     wait
-    $bd export-weights "$work/runs/synth_mbrv" "$work/bdtrack_synth.safetensors" --half
-    $bd export-weights "$work/runs/synth_nombrv" "$work/bdtrack_synth_nombrv.safetensors" --half
+    # Stage 2: 8 more epochs from stage 1's weights, fresh optimiser, 2e-4, x0.1 at epoch 6.
+    for variant in mbrv nombrv; do
+      extra=()
+      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
+      resume=(--init-from "$work/runs/synth_$variant/checkpoints/ckpt_0016_000000.pt")
+      [ -d "$work/runs/synth2_$variant/checkpoints" ] && resume=(--resume auto)
+      $bd train configs/synth_bundled.yaml "data.datasets=[{name: uav123, root: $train_root}]" \
+        train.progress=false train.epochs=8 train.lr=2e-4 train.lr_drop_epoch=6 "${extra[@]}" \
+        --out "$work/runs/synth2_$variant" "${resume[@]}" &
+    done
+    wait
+    $bd export-weights "$work/runs/synth2_mbrv" "$work/bdtrack_synth.safetensors" --half
+    $bd export-weights "$work/runs/synth2_nombrv" "$work/bdtrack_synth_nombrv.safetensors" --half
     ;;
   eval)
-    # BDTrack alone on the machine, one process, 2 threads: the FPS numbers of the README.
+    # Dynamic and full side by side, one thread each, so their FPS compare.
     for policy in dynamic full; do
       $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth.safetensors" \
-        --exit-policy $policy --device cpu --threads 2 --no-progress --out "$results/BDTrack-$policy/uav123"
+        --exit-policy $policy --device cpu --threads 1 --no-progress --out "$results/BDTrack-$policy/uav123" &
     done
+    wait
     $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth_nombrv.safetensors" \
-      --device cpu --threads 2 --no-progress --out "$results/BDTrack-noLbr-dynamic/uav123"
+      --device cpu --threads 1 --no-progress --out "$results/BDTrack-noLbr-dynamic/uav123"
     for peer in kcf csrt mil mosse medianflow tld boosting; do
       $bd eval --dataset uav123 --root "$test_root" --tracker opencv:$peer --threads 1 --no-progress \
         --out "$results/OpenCV-$peer/uav123"
