@@ -20,8 +20,13 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/bdtrack demo --out demo_out
 
+# The tests of the exported runtimes run in a pytest process of their own: with OpenVINO and ONNX Runtime
+# loaded into the same process as the training tests, the suite ended in a segfault inside native code.
+EXPORT_TESTS := tests/export tests/tracking/test_engines_export.py
+
 test: $(STAMP)
-	HF_HUB_OFFLINE=1 $(PY) -m pytest tests
+	HF_HUB_OFFLINE=1 $(PY) -m pytest $(EXPORT_TESTS)
+	HF_HUB_OFFLINE=1 $(PY) -m pytest tests $(addprefix --ignore=,$(EXPORT_TESTS))
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

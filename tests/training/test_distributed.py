@@ -64,8 +64,7 @@ def _launch_two(config: Path, out: Path) -> subprocess.CompletedProcess:
 
 
 def _launch_one(config: Path, out: Path) -> subprocess.CompletedProcess:
-    # In its own process as the pair is: training in the pytest process after the rest of the suite has
-    # loaded OpenVINO, ONNX Runtime and OpenCV's DNN crashed it (a segfault inside native code).
+    # The reference runs in a fresh process too, so both sides start from the same process state.
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO / "src")}
     cmd = [sys.executable, "-m", "bdtrack", "train", str(config), "--out", str(out)]
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
