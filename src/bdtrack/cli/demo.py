@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     p.add_argument("--weights", help="checkpoint to use instead of the bundled model")
     p.add_argument("--frames", type=int, default=150, help="clip length (default: 150)")
-    p.add_argument("--seed", type=int, default=7, help="generator seed of the clip (test-split photographs)")
+    p.add_argument("--seed", type=int, default=1, help="generator seed of the clip (test-split photographs; default 1)")
     p.add_argument("--size", type=parse_size, default="640x360", metavar="WxH", help="frame size (default: 640x360)")
     p.add_argument("--device", default="cpu", help="device for BDTrack (default: cpu)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
