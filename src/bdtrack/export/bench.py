@@ -137,6 +137,10 @@ def hardware_info() -> dict[str, Any]:
     flags = re.search(r"^flags\s*:\s*(.+)$", text, re.M)
     flag_set = set(flags.group(1).split()) if flags else set()
     info["cpu_model"] = model.group(1).strip() if model else platform.processor()
+    family = re.search(r"^cpu family\s*:\s*(\d+)$", text, re.M)
+    number = re.search(r"^model\s*:\s*(\d+)$", text, re.M)
+    if family and number:
+        info["cpu_family_model"] = f"{family.group(1)}/{number.group(1)}"
     info["cores"] = len(set(re.findall(r"^core id\s*:\s*(\d+)$", text, re.M))) or os.cpu_count()
     info["amx_bf16"] = "amx_bf16" in flag_set
     info["avx512_bf16"] = "avx512_bf16" in flag_set
@@ -412,7 +416,8 @@ def format_table(result: dict[str, Any]) -> str:
     hw = result["hardware"]
     peak = result["matmul_peak_tflops"]
     lines = [
-        f"hardware: {hw['cpu_model']}, {hw['cores']} cores, {hw['cpu_count']} logical CPUs, "
+        f"hardware: {hw['cpu_model']} (family/model {hw.get('cpu_family_model', '?')}), {hw['cores']} cores, "
+        f"{hw['cpu_count']} logical CPUs, "
         f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
         f"threads {result['threads']}; torch {hw['torch']}, onnxruntime {hw.get('onnxruntime')}, "
         f"openvino {hw.get('openvino')}, opencv {hw['opencv']}",

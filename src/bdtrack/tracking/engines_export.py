@@ -3,7 +3,7 @@
 The exit rule is :func:`bdtrack.models.exits.exit_update`, applied here to the exit scores the graphs
 return, in float32 as in PyTorch, so every backend exits by the same rule.
 
-Policies ``full`` and ``fixed:k`` run one graph (``depth_k``). ``dynamic`` runs, by default, one
+Policies ``full`` and ``fixed:k`` run one graph (``depth_k``, fetching only its maps). ``dynamic`` runs, by default, one
 *speculative* request: the ``depth_k`` graph for the depth the previous frame exited at, which returns
 the maps at depth k together with every exit score up to k and the tokens at every depth. The host
 then applies the rule to those scores:
@@ -63,6 +63,8 @@ class GraphRuntime(Protocol):
 
     def depth(self, k: int, search: np.ndarray) -> DepthResult: ...
 
+    def maps(self, k: int, search: np.ndarray) -> Maps: ...
+
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]: ...
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]: ...
@@ -117,7 +119,7 @@ class ExportedEngine:
     def graphs_used(self) -> list[str]:
         """The graphs this policy can run (``compile`` them before timing)."""
         if self._fixed is not None:
-            return ["template", f"depth_{self._fixed}"]
+            return ["template", f"depth_{self._fixed}:maps"]
         stages = ["stem", *(f"block_{b}" for b in range(self.manifest.n_enf, self._depth)), "head"]
         depths = [f"depth_{k}" for k in range(self.manifest.n_enf, self._depth + 1)] if self.speculate else []
         return ["template", *stages, *depths]
@@ -135,7 +137,7 @@ class ExportedEngine:
         self.stats["frames"] += 1
         if self._fixed is not None:
             self.stats["requests"] += 1
-            return _output(self.runtime.depth(self._fixed, search).maps, self._fixed)
+            return _output(self.runtime.maps(self._fixed, search), self._fixed)
         if self.speculate:
             maps, layer = self._speculative(search)
         else:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from bdtrack.export import require
+from bdtrack.export.graphs import MAP_OUTPUTS
 from bdtrack.export.manifest import ExportError, Manifest
 from bdtrack.tracking.engines_export import DepthResult, Maps
 
@@ -55,6 +56,7 @@ class OnnxRuntimeGraphs:
         self._template_tokens: np.ndarray | None = None
 
     def session(self, name: str) -> Any:
+        name = name.partition(":")[0]  # ``depth_k:maps`` runs depth_k and fetches only the maps
         sess = self._sessions.get(name)
         if sess is None:
             sess = self._ort.InferenceSession(
@@ -86,6 +88,12 @@ class OnnxRuntimeGraphs:
         out = self._frame(f"depth_{k}", search)
         scores = {b: np.float32(out[f"exit_score_{b}"][0]) for b in self.manifest.gated_blocks if b <= k}
         return DepthResult(_maps(out), scores, lambda j: out[f"tokens_{j}"])
+
+    def maps(self, k: int, search: np.ndarray) -> Maps:
+        if self._template_tokens is None:
+            raise RuntimeError("set_template() must run before the first search crop")
+        feeds = {"template_tokens": self._template_tokens, "search": search[None]}
+        return Maps(*self.session(f"depth_{k}").run(list(MAP_OUTPUTS), feeds))
 
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
         out = self._frame("stem", search)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from bdtrack.export import require
+from bdtrack.export.graphs import MAP_OUTPUTS
 from bdtrack.export.manifest import Manifest
 from bdtrack.export.openvino import PRECISIONS, compile_config
 from bdtrack.tracking.engines_export import DepthResult, Maps
@@ -49,10 +50,19 @@ class OpenVinoGraphs:
         self._template_tokens: Any = None
 
     def request(self, name: str) -> Any:
-        """The (compiled on first use) infer request of graph ``name``."""
+        """The (compiled on first use) infer request of graph ``name`` (``name:maps``: only its maps)."""
         req = self._requests.get(name)
         if req is None:
-            model = self._core.read_model(str(self.manifest.path(name)))
+            graph, _, variant = name.partition(":")
+            model = self._core.read_model(str(self.manifest.path(graph)))
+            if variant == "maps":
+                # Only the head's maps: the exit scores and token outputs (and their cost) are pruned.
+                keep = [
+                    r.input_value(0)
+                    for r in model.get_results()
+                    if r.get_output_tensor(0).get_any_name() in MAP_OUTPUTS
+                ]
+                model = self._ov.Model(keep, model.get_parameters(), f"{graph}_maps")
             if self.precision == "bf16":
                 model = self._bf16_tokens(model)
             req = self._core.compile_model(model, "CPU", self.config).create_infer_request()
@@ -110,6 +120,9 @@ class OpenVinoGraphs:
             b: np.float32(req.get_tensor(f"exit_score_{b}").data[0]) for b in self.manifest.gated_blocks if b <= k
         }
         return DepthResult(_maps(req), scores, lambda j: req.get_tensor(f"tokens_{j}"))
+
+    def maps(self, k: int, search: np.ndarray) -> Maps:
+        return _maps(self._frame_request(f"depth_{k}:maps", search))
 
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
         req = self._frame_request("stem", search)
