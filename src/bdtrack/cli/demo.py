@@ -24,6 +24,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=parse_size, default="640x360", metavar="WxH", help="frame size (default: 640x360)")
     p.add_argument("--device", default="cpu", help="device for BDTrack (default: cpu)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument(
+        "--backend",
+        default="torch",
+        choices=("torch", "onnxruntime", "openvino"),
+        help="what runs BDTrack's network (exported backends export it on first use; default: torch)",
+    )
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")
+    p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
     p.set_defaults(func=run)
 
 
@@ -70,7 +78,14 @@ def run(args: argparse.Namespace) -> int:
     source = str(weights) if weights else "untrained network (no bundled model in this build)"
     runs: dict[str, tuple] = {}
     for policy in ("dynamic", "full"):
-        tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), device=args.device)
+        tracker = Tracker.from_net(
+            net,
+            TrackConfig(exit_policy=policy),
+            device=args.device,
+            precision=args.precision,
+            backend=args.backend,
+            export_dir=args.export_dir,
+        )
         runs[f"BDTrack ({policy})"] = _run_tracker(tracker, clip.frames, gt[0])
     for name in PEERS:
         runs[f"OpenCV {name.upper()}"] = _run_tracker(OpenCVTracker(name), clip.frames, gt[0])
@@ -100,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             draw_result(canvas, dyn_boxes[i], None, dyn_blocks[i - 1] if i else None, color=(0, 220, 0))
             writer.write(canvas)
 
-    print(f"model: {source}")
+    print(f"model: {source}; backend {args.backend}, precision {args.precision}")
     print("score convention: bdtrack (success AUC over 21 thresholds, precision at 20 px); FPS: track() calls")
     print(f"| {'tracker':<18} | {'AUC':>5} | {'P@20':>5} | {'FPS':>7} | {'mean blocks':>11} |")
     print(f"|{'-' * 20}|{'-' * 7}|{'-' * 7}|{'-' * 9}|{'-' * 13}|")

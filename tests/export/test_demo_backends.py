@@ -1,0 +1,36 @@
+"""``bdtrack demo --backend/--precision`` runs BDTrack in an exported runtime and says which it used."""
+
+import pytest
+import torch
+from tests.conftest import tiny_model_config
+
+from bdtrack.cli.main import main
+from bdtrack.models import build_model
+from bdtrack.models.checkpoint import save_model
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        weights = save_model(build_model(tiny_model_config()).eval(), tmp_path / "tiny.safetensors")
+        out = tmp_path / "demo"
+        args = ["demo", "--weights", str(weights), "--frames", "8", "--size", "160x96", "--out", str(out)]
+        args += ["--backend", backend, "--export-dir", str(tmp_path / "export")]
+        assert main(args) == 0
+    finally:
+        torch.set_num_threads(threads)
+    printed = capsys.readouterr().out
+    assert f"backend {backend}, precision fp32" in printed
+    assert "| BDTrack (dynamic)" in printed and "| BDTrack (full)" in printed
+    assert (tmp_path / "export" / "manifest.json").is_file()
+    for name in ("demo.mp4", "success.png", "precision.png", "bdtrack_dynamic.txt"):
+        assert (out / name).stat().st_size > 0, name
+    assert len((out / "bdtrack_full.txt").read_text().splitlines()) == 8
+
+
+def test_demo_refuses_an_unknown_backend(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--backend", "tensorrt"])
+    assert "tensorrt" in capsys.readouterr().err
