@@ -300,3 +300,60 @@ def test_backend_and_precision_pass_through_to_from_weights():
         build_tracker(TrackerSpec(options=(("nonsense", 1),)))
     with pytest.raises(ValueError, match="has no weights"):
         tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]))
+
+
+def _segfault_first_worker(stop):
+    """Sends SIGSEGV to the first worker process of the test as soon as it exists (a native crash)."""
+    import multiprocessing
+    import os
+    import signal
+    import time
+
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not stop.is_set():
+        children = multiprocessing.active_children()
+        if children:
+            os.kill(children[0].pid, signal.SIGSEGV)
+            return
+        time.sleep(0.005)
+
+
+def _crash_bench(tmp_path):
+    root = tmp_path / "bench"
+    moving_square_benchmark(root, names=("long",), n=300)
+    moving_square_benchmark(root, names=("short_a", "short_b"), n=20)
+    return root
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_worker_crash_fails_only_its_sequence(tmp_path, workers):
+    import threading
+
+    root = _crash_bench(tmp_path)
+    out = tmp_path / "res"
+    stop = threading.Event()
+    killer = threading.Thread(target=_segfault_first_worker, args=(stop,))
+    killer.start()
+    try:
+        summary = evaluate(
+            uav123(root), TrackerSpec("opencv", "kcf"), out, workers=workers, threads=1, isolate=True, progress=False
+        )
+    finally:
+        stop.set()
+        killer.join()
+    status = {o.name: o.status for o in summary.outcomes}
+    if workers == 1:
+        # Alone in flight, the long sequence is the one that crashed: it fails, the others run.
+        assert status == {"long": "failed", "short_a": "done", "short_b": "done"}
+        assert "worker process died" in summary.failed[0].error
+        assert not (out / "long.txt").exists()
+        rerun = evaluate(uav123(root), TrackerSpec("opencv", "kcf"), out, isolate=True, progress=False)
+        assert {o.name: o.status for o in rerun.outcomes} == {
+            "long": "done",
+            "short_a": "skipped",
+            "short_b": "skipped",
+        }
+    else:
+        # Two in flight: both are suspects, run again alone; the crash does not repeat, so all finish.
+        assert status == {"long": "done", "short_a": "done", "short_b": "done"}
+    assert len(lines(out / "long.txt")) == 300

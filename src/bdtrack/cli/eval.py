@@ -38,6 +38,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--export-dir", help="where an exported backend keeps its files (passed to Tracker.from_weights)")
     p.add_argument("--workers", type=int, default=1, help="worker processes, each with its own tracker (default 1)")
     p.add_argument("--threads", type=int, help="torch/OpenCV threads per worker (default: cores / workers)")
+    p.add_argument(
+        "--isolate",
+        action="store_true",
+        help="with --workers 1, still track in a worker process: a native crash (OpenCV's Boosting) fails "
+        "that sequence only (worker processes always isolate)",
+    )
     p.add_argument("--out", help="results folder (default: results/<name>/<dataset>)")
     p.add_argument("--name", help="tracker name in the default results path (default: bdtrack or opencv-NAME)")
     p.add_argument("--shard", metavar="I/N", help="run part I of N (1-based) of the benchmark")
@@ -115,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         integer=args.int_results,
         overwrite=args.overwrite,
         progress=not args.no_progress,
+        isolate=args.isolate,
     )
     record = {
         "command": "bdtrack eval",
@@ -125,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         "tracker_spec": to_dict(spec),
         "int_results": args.int_results,
         "workers": args.workers,
+        "isolate": args.isolate,
         "environment": environment_info(),
         **summary.as_dict(),
     }

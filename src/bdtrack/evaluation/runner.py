@@ -4,7 +4,9 @@ The evaluator sees the ground truth, the tracker does not: a :class:`Job` carrie
 init box only. Each worker process builds its own tracker from a picklable :class:`TrackerSpec`. Only
 ``initialize`` and ``track`` are timed, not image reading (as pytracking/OSTrack). Finished sequences
 are skipped on a rerun; a sequence that fails (an unreadable frame, a bad init box) is reported and the
-others finish.
+others finish. With worker processes (``workers > 1``, or ``isolate``) a native crash of a tracker
+(OpenCV's legacy Boosting segfaults on some clips) or an out-of-memory kill fails only the sequence that
+was running in the dead process: the pool is restarted and the other sequences go on.
 """
 
 from __future__ import annotations
@@ -15,7 +17,10 @@ import math
 import multiprocessing as mp
 import os
 import time
+from collections import deque
 from collections.abc import Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -299,6 +304,7 @@ def evaluate(
     integer: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    isolate: bool = False,
 ) -> RunSummary:
     """Runs ``spec``'s tracker over ``sequences`` and writes ``<seq>.txt``/``<seq>_time.txt`` etc. to ``out_dir``.
 
@@ -313,6 +319,8 @@ def evaluate(
         integer: Write pytracking/OSTrack tab-separated truncated integers instead of comma floats.
         overwrite: Rerun sequences that already have results.
         progress: Show a tqdm bar.
+        isolate: With one worker, still track in a worker process, so that a native crash fails one
+            sequence instead of the whole run (worker processes always isolate).
     """
     from tqdm import tqdm
 
@@ -335,10 +343,15 @@ def evaluate(
     start = time.perf_counter()
     if jobs:
         tracker = build_tracker(spec)  # also checks the spec before any worker starts
-        if workers > 1 and len(jobs) > 1:
+        pooled = isolate or (workers > 1 and len(jobs) > 1)
+        if pooled:
             tracker = None  # each worker builds its own; free this one (and its device memory)
         bar = tqdm(total=len(jobs), desc=f"{spec.label} {dataset}".strip(), unit="seq", disable=not progress)
-        for outcome in _outcomes(tracker, jobs, spec, out_dir, workers, threads, integer):
+        if pooled:
+            outcomes = _pooled_outcomes(jobs, spec, out_dir, min(workers, len(jobs)), threads, integer)
+        else:
+            outcomes = _outcomes(tracker, jobs, spec, out_dir, threads, integer)
+        for outcome in outcomes:
             summary.outcomes.append(outcome)
             bar.update(1)
             bar.set_postfix(failed=len(summary.failed), fps=f"{summary.fps:.1f}")
@@ -348,20 +361,70 @@ def evaluate(
 
 
 def _outcomes(
-    tracker, jobs: list[Job], spec: TrackerSpec, out_dir: Path, workers: int, threads: int | None, integer: bool
+    tracker, jobs: list[Job], spec: TrackerSpec, out_dir: Path, threads: int | None, integer: bool
 ) -> Iterator[Outcome]:
-    if workers <= 1 or len(jobs) == 1:
-        if threads:
-            import cv2
-            import torch
+    """Every job in this process, one after the other."""
+    if threads:
+        import cv2
+        import torch
 
-            torch.set_num_threads(threads)
-            cv2.setNumThreads(threads)
-        for job in jobs:
-            yield run_sequence(tracker, job, out_dir, spec.kind, integer)
-        return
+        torch.set_num_threads(threads)
+        cv2.setNumThreads(threads)
+    for job in jobs:
+        yield run_sequence(tracker, job, out_dir, spec.kind, integer)
+
+
+CRASH_MESSAGE = (
+    "the worker process died while tracking this sequence (a native crash in the tracker, or killed, "
+    "e.g. out of memory); the other sequences went on"
+)
+
+
+def _pooled_outcomes(
+    jobs: list[Job], spec: TrackerSpec, out_dir: Path, n: int, threads: int | None, integer: bool
+) -> Iterator[Outcome]:
+    """The jobs in ``n`` worker processes, at most one job in flight per worker, so that when a worker
+    dies the suspects are known: alone in flight, the job fails; with others, each suspect is run again
+    alone in a fresh pool and fails only if it kills its worker there too."""
     ctx = mp.get_context("spawn")  # no fork of a process that holds torch threads
-    n = min(workers, len(jobs))
     init = (spec, threads or default_threads(n), str(out_dir), integer, logging.getLogger().getEffectiveLevel())
-    with ctx.Pool(n, initializer=_worker_init, initargs=init) as pool:
-        yield from pool.imap_unordered(_worker_run, jobs)
+    queue, suspects = deque(jobs), deque()
+    while queue or suspects:
+        alone = not queue  # only suspects left: one at a time
+        width = 1 if alone else n
+        source = suspects if alone else queue
+        pool = ProcessPoolExecutor(width, mp_context=ctx, initializer=_worker_init, initargs=init)
+        in_flight: dict[Future, Job] = {}
+        crashed = False
+        try:
+            while (source or in_flight) and not crashed:
+                while source and len(in_flight) < width:
+                    job = source.popleft()
+                    try:
+                        in_flight[pool.submit(_worker_run, job)] = job
+                    except BrokenProcessPool:
+                        source.appendleft(job)  # never started: not a suspect
+                        crashed = True
+                        break
+                finished, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    try:
+                        outcome = future.result()
+                    except BrokenProcessPool:
+                        crashed = True
+                        continue
+                    del in_flight[future]
+                    yield outcome
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        lost = list(in_flight.values())
+        if len(lost) == 1 or (alone and lost):
+            for job in lost:
+                log.error("sequence %s failed: %s", job.name, CRASH_MESSAGE)
+                yield Outcome(job.name, "failed", error=CRASH_MESSAGE)
+        elif lost:
+            names = ", ".join(j.name for j in lost)
+            log.warning(
+                "a worker process died with %d sequences in flight (%s); each runs again alone", len(lost), names
+            )
+            suspects.extend(lost)
