@@ -22,7 +22,7 @@ demo: $(STAMP)
 
 # The tests of the exported runtimes run in a pytest process of their own: with OpenVINO and ONNX Runtime
 # loaded into the same process as the training tests, the suite ended in a segfault inside native code.
-EXPORT_TESTS := tests/export tests/tracking/test_engines_export.py
+EXPORT_TESTS := tests/export
 
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 $(PY) -m pytest $(EXPORT_TESTS)

@@ -1,7 +1,6 @@
 """``bdtrack demo --backend/--precision`` runs BDTrack in an exported runtime and says which it used."""
 
 import pytest
-import torch
 from tests.conftest import tiny_model_config
 
 from bdtrack.cli.main import main
@@ -11,16 +10,11 @@ from bdtrack.models.checkpoint import save_model
 
 @pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        weights = save_model(build_model(tiny_model_config()).eval(), tmp_path / "tiny.safetensors")
-        out = tmp_path / "demo"
-        args = ["demo", "--weights", str(weights), "--frames", "8", "--size", "160x96", "--out", str(out)]
-        args += ["--backend", backend, "--export-dir", str(tmp_path / "export")]
-        assert main(args) == 0
-    finally:
-        torch.set_num_threads(threads)
+    weights = save_model(build_model(tiny_model_config()).eval(), tmp_path / "tiny.safetensors")
+    out = tmp_path / "demo"
+    args = ["demo", "--weights", str(weights), "--frames", "8", "--size", "160x96", "--out", str(out)]
+    args += ["--backend", backend, "--export-dir", str(tmp_path / "export")]
+    assert main(args) == 0
     printed = capsys.readouterr().out
     assert f"backend {backend}, precision fp32" in printed
     assert "| BDTrack (dynamic)" in printed and "| BDTrack (full)" in printed

@@ -7,7 +7,7 @@ import onnxruntime as ort
 import pytest
 import torch
 from tests.conftest import tiny_model_config
-from tests.export.export_nets import shared_export, test_clip, varied_exit_net
+from tests.export.export_nets import shared_export, test_clip
 
 from bdtrack.cli.main import main
 from bdtrack.export.graphs import folded_patch_embedding
@@ -17,20 +17,6 @@ from bdtrack.models import build_model
 from bdtrack.models.checkpoint import save_model
 from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD, Normalize
 from bdtrack.tracking.engines_export import ensure_export
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    """Tiny networks: threads only add synchronisation (milliseconds per op on a loaded machine)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def net():
-    return varied_exit_net()
 
 
 @pytest.fixture(scope="module")

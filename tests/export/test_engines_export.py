@@ -4,9 +4,8 @@ import sys
 
 import numpy as np
 import pytest
-import torch
 from tests.conftest import tiny_model_config
-from tests.export.export_nets import shared_export, test_clip, varied_exit_net
+from tests.export.export_nets import shared_export, test_clip
 
 from bdtrack.config import TrackConfig
 from bdtrack.export import MissingDependencyError
@@ -15,20 +14,6 @@ from bdtrack.export.manifest import ExportError
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engine import TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    """Tiny networks: threads only add synchronisation (milliseconds per op on a loaded machine)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def net():
-    return varied_exit_net()
 
 
 @pytest.fixture(scope="module")
