@@ -188,3 +188,31 @@ def prune_checkpoints(run_dir: str | Path, keep_last: int, keep_every_epochs: in
         path.unlink(missing_ok=True)
         deleted.append(path)
     return deleted
+
+
+def network_from_run(source: str | Path):
+    """The trained network of a run folder (its newest checkpoint) or of one checkpoint file.
+
+    Returns:
+        ``(net, checkpoint_path, metadata)``: the network in eval mode, the file it came from, and
+        ``trained_epoch`` / ``trained_global_step`` where the checkpoint records them.
+    """
+    from bdtrack.config import ModelConfig, from_dict
+    from bdtrack.models import build_model
+    from bdtrack.models.checkpoint import CheckpointError, load_state, read_checkpoint
+
+    source = Path(source)
+    if source.is_dir():
+        ckpt = latest_checkpoint(source)
+        if ckpt is None:
+            where = source / "checkpoints"
+            raise FileNotFoundError(f"run folder {str(source)!r} has no readable checkpoint in {where}")
+    else:
+        ckpt = source
+    state, cfg_dict, meta = read_checkpoint(ckpt)
+    if cfg_dict is None:
+        raise CheckpointError(f"checkpoint {str(ckpt)!r} carries no model config; it is not a bdtrack checkpoint")
+    net = build_model(from_dict(ModelConfig, cfg_dict, where=f"model config in {ckpt}"))
+    load_state(net, state, ckpt, strict=True)
+    trained = {f"trained_{key}": meta[key] for key in ("epoch", "global_step") if key in meta}
+    return net.eval(), ckpt, trained

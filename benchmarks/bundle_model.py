@@ -1,0 +1,68 @@
+"""Writes a bundled model: the last stage's newest checkpoint as float16 safetensors, with every stage's
+resolved run config and command line in the file's metadata (what ``src/bdtrack/assets/`` ships).
+
+    python benchmarks/bundle_model.py runs/synth_mbrv runs/synth2_mbrv runs/synth3_mbrv --out bdtrack_synth.safetensors
+
+Stages are the run folders in training order (each later one started ``--init-from`` the one before).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from pathlib import Path
+
+from bdtrack.models.checkpoint import save_model
+from bdtrack.training.checkpoint import network_from_run
+
+
+def _stage(run: Path) -> tuple[str, list[str]]:
+    """The run's resolved config text and its command line."""
+    config, env = run / "config.yaml", run / "env.json"
+    for path in (config, env):
+        if not path.is_file():
+            raise FileNotFoundError(f"run folder {str(run)!r} has no {path.name}: is it a bdtrack run?")
+    return config.read_text(), json.loads(env.read_text())["argv"]
+
+
+def _datasets(config_text: str) -> str:
+    """What the stage trained on, from the synthetic roots' meta.json (seed, sequences, frames)."""
+    import yaml
+
+    parts = []
+    for ds in yaml.safe_load(config_text)["data"]["datasets"]:
+        meta = Path(ds["root"]) / "meta.json"
+        if meta.is_file():
+            m = json.loads(meta.read_text())
+            s = m["settings"]
+            parts.append(f"{s['split']} split seed {s['seed']}, {len(m['sequences'])} x {s['frames']} frames")
+        else:
+            parts.append(f"{ds['name']} at {ds['root']}")
+    return "; ".join(parts)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="run folders, first stage first")
+    p.add_argument("--out", required=True, type=Path, help="output .safetensors")
+    args = p.parse_args()
+
+    stages = [_stage(run) for run in args.runs]
+    net, ckpt, trained = network_from_run(args.runs[-1])
+    extra = {"source_checkpoint": ckpt.name, **{k: str(v) for k, v in trained.items()}}
+    commands = []
+    for i, (config_text, argv) in enumerate(stages, 1):
+        extra[f"run_config_stage{i}"] = config_text
+        extra[f"trained_on_stage{i}"] = _datasets(config_text)
+        commands.append(shlex.join(["bdtrack", *argv[1:]]))
+    extra["training_commands"] = json.dumps(commands)
+    out = save_model(net, args.out, half=True, extra_metadata=extra)
+    print(f"{out}: {len(stages)} stages, weights of {ckpt} (float16, {out.stat().st_size / 1e6:.1f} MB)")
+    for c in commands:
+        print(" ", c)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
