@@ -3,7 +3,8 @@ resolved run config and command line in the file's metadata (what ``src/bdtrack/
 
     python benchmarks/bundle_model.py runs/synth_mbrv runs/synth2_mbrv runs/synth3_mbrv --out bdtrack_synth.safetensors
 
-Stages are the run folders in training order (each later one started ``--init-from`` the one before).
+Stages are the run folders in training order; each later one must have started ``--init-from`` a
+checkpoint of the one before (checked).
 """
 
 from __future__ import annotations
@@ -17,13 +18,23 @@ from bdtrack.models.checkpoint import save_model
 from bdtrack.training.checkpoint import network_from_run
 
 
-def _stage(run: Path) -> tuple[str, list[str]]:
-    """The run's resolved config text and its command line."""
+def _stage(run: Path) -> tuple[str, dict]:
+    """The run's resolved config text and its environment record (command line, resume)."""
     config, env = run / "config.yaml", run / "env.json"
     for path in (config, env):
         if not path.is_file():
             raise FileNotFoundError(f"run folder {str(run)!r} has no {path.name}: is it a bdtrack run?")
-    return config.read_text(), json.loads(env.read_text())["argv"]
+    return config.read_text(), json.loads(env.read_text())
+
+
+def _check_chain(runs: list[Path], configs: list[str]) -> None:
+    """Each later stage must have started from a checkpoint of the stage before it."""
+    import yaml
+
+    for prev, run, text in zip(runs, runs[1:], configs[1:], strict=False):
+        init = yaml.safe_load(text)["train"].get("init_from") or ""
+        if Path(init).resolve().parent.parent != prev.resolve():
+            raise SystemExit(f"stage {run} started from {init!r}, not from a checkpoint of the stage before ({prev})")
 
 
 def _datasets(config_text: str) -> str:
@@ -32,6 +43,9 @@ def _datasets(config_text: str) -> str:
 
     parts = []
     for ds in yaml.safe_load(config_text)["data"]["datasets"]:
+        if not ds["root"]:
+            parts.append(f"{ds['name']} at the default root ($BDTRACK_DATA)")
+            continue
         meta = Path(ds["root"]) / "meta.json"
         if meta.is_file():
             m = json.loads(meta.read_text())
@@ -49,13 +63,17 @@ def main() -> int:
     args = p.parse_args()
 
     stages = [_stage(run) for run in args.runs]
+    _check_chain(args.runs, [config for config, _ in stages])
     net, ckpt, trained = network_from_run(args.runs[-1])
-    extra = {"source_checkpoint": ckpt.name, **{k: str(v) for k, v in trained.items()}}
+    extra = {"source_checkpoint": ckpt.name, **trained}
     commands = []
-    for i, (config_text, argv) in enumerate(stages, 1):
+    for i, (config_text, env) in enumerate(stages, 1):
         extra[f"run_config_stage{i}"] = config_text
         extra[f"trained_on_stage{i}"] = _datasets(config_text)
-        commands.append(shlex.join(["bdtrack", *argv[1:]]))
+        command = shlex.join(["bdtrack", *env["argv"][1:]])
+        if env.get("resumed_from"):  # the last start of the run; its run_config is the whole recipe
+            command += f"  # resumed from {env['resumed_from']}"
+        commands.append(command)
     extra["training_commands"] = json.dumps(commands)
     out = save_model(net, args.out, half=True, extra_metadata=extra)
     print(f"{out}: {len(stages)} stages, weights of {ckpt} (float16, {out.stat().st_size / 1e6:.1f} MB)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -302,58 +303,118 @@ def test_backend_and_precision_pass_through_to_from_weights():
         tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]))
 
 
-def _segfault_first_worker(stop):
-    """Sends SIGSEGV to the first worker process of the test as soon as it exists (a native crash)."""
+def _segfault_new_worker(known: set[int], stop) -> None:
+    """Sends SIGSEGV (a native crash) to the first child process that is not in ``known``."""
     import multiprocessing
     import os
     import signal
     import time
 
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not stop.is_set():
-        children = multiprocessing.active_children()
-        if children:
-            os.kill(children[0].pid, signal.SIGSEGV)
+        new = [c for c in multiprocessing.active_children() if c.pid not in known]
+        if new:
+            os.kill(new[0].pid, signal.SIGSEGV)
             return
         time.sleep(0.005)
 
 
-def _crash_bench(tmp_path):
-    root = tmp_path / "bench"
-    moving_square_benchmark(root, names=("long",), n=300)
-    moving_square_benchmark(root, names=("short_a", "short_b"), n=20)
-    return root
-
-
-@pytest.mark.parametrize("workers", [1, 2])
-def test_a_worker_crash_fails_only_its_sequence(tmp_path, workers):
+def _in_thread(fn, timeout: float = 300):
+    """``fn()`` with a deadline: a runner that hangs on a dead worker fails the test instead of the suite."""
     import threading
 
-    root = _crash_bench(tmp_path)
+    box = {}
+    thread = threading.Thread(target=lambda: box.update(value=fn()), daemon=True)
+    thread.start()
+    thread.join(timeout)
+    assert not thread.is_alive(), f"evaluate() did not return within {timeout} s"
+    return box["value"]
+
+
+def test_a_native_crash_fails_only_its_sequence(tmp_path):
+    import multiprocessing
+    import threading
+
+    root = tmp_path / "bench"
+    moving_square_benchmark(root, names=("long",), n=150)
+    moving_square_benchmark(root, names=("short_a", "short_b"), n=20)
     out = tmp_path / "res"
+    known = {c.pid for c in multiprocessing.active_children()}
     stop = threading.Event()
-    killer = threading.Thread(target=_segfault_first_worker, args=(stop,))
+    killer = threading.Thread(target=_segfault_new_worker, args=(known, stop), daemon=True)
     killer.start()
     try:
-        summary = evaluate(
-            uav123(root), TrackerSpec("opencv", "kcf"), out, workers=workers, threads=1, isolate=True, progress=False
+        # One worker, isolated: the longest sequence runs first and is alone in flight when its worker dies.
+        summary = _in_thread(
+            lambda: evaluate(uav123(root), TrackerSpec("opencv", "kcf"), out, threads=1, isolate=True, progress=False)
         )
     finally:
         stop.set()
         killer.join()
-    status = {o.name: o.status for o in summary.outcomes}
-    if workers == 1:
-        # Alone in flight, the long sequence is the one that crashed: it fails, the others run.
-        assert status == {"long": "failed", "short_a": "done", "short_b": "done"}
-        assert "worker process died" in summary.failed[0].error
-        assert not (out / "long.txt").exists()
-        rerun = evaluate(uav123(root), TrackerSpec("opencv", "kcf"), out, isolate=True, progress=False)
-        assert {o.name: o.status for o in rerun.outcomes} == {
-            "long": "done",
-            "short_a": "skipped",
-            "short_b": "skipped",
-        }
-    else:
-        # Two in flight: both are suspects, run again alone; the crash does not repeat, so all finish.
-        assert status == {"long": "done", "short_a": "done", "short_b": "done"}
-    assert len(lines(out / "long.txt")) == 300
+    assert {o.name: o.status for o in summary.outcomes} == {"long": "failed", "short_a": "done", "short_b": "done"}
+    assert "worker process died" in summary.failed[0].error
+    assert not (out / "long.txt").exists() and len(lines(out / "short_a.txt")) == 20
+    rerun = _in_thread(lambda: evaluate(uav123(root), TrackerSpec("opencv", "kcf"), out, workers=2, progress=False))
+    assert {o.name: o.status for o in rerun.outcomes} == {"long": "done", "short_a": "skipped", "short_b": "skipped"}
+    assert len(lines(out / "long.txt")) == 150
+
+
+class _ScriptedPool:
+    """Stands in for the standard library's ProcessPoolExecutor: the jobs named in ``crashers`` kill
+    their worker, which breaks the pool for every job in flight, as a real pool does."""
+
+    crashers: ClassVar[set[str]] = set()
+    widths: ClassVar[list[int]] = []
+
+    def __init__(self, width, mp_context=None, initializer=None, initargs=()):
+        self.pending, self.broken = {}, False
+        _ScriptedPool.widths.append(width)
+
+    def submit(self, fn, job):
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self.broken:
+            raise BrokenProcessPool("a child process terminated abruptly")
+        future = Future()
+        future.pool = self
+        self.pending[future] = job
+        return future
+
+    def shutdown(self, wait=True, cancel_futures=False):
+        pass
+
+
+def _scripted_wait(futures, return_when=None):
+    from concurrent.futures.process import BrokenProcessPool
+
+    from bdtrack.evaluation.runner import Outcome
+
+    futures = list(futures)
+    pool = futures[0].pool
+    if any(pool.pending[f].name in _ScriptedPool.crashers for f in futures):
+        pool.broken = True
+        for f in futures:
+            f.set_exception(BrokenProcessPool("a child process terminated abruptly"))
+        return set(futures), set()
+    first = futures[0]
+    first.set_result(Outcome(pool.pending[first].name, "done", 1))
+    return {first}, set(futures[1:])
+
+
+def test_suspects_rerun_alone_and_only_crashers_fail(tmp_path, monkeypatch, caplog):
+    from bdtrack.evaluation import runner
+
+    monkeypatch.setattr(runner, "ProcessPoolExecutor", _ScriptedPool)
+    monkeypatch.setattr(runner, "wait", _scripted_wait)
+    monkeypatch.setattr(_ScriptedPool, "crashers", {"b", "e"})
+    monkeypatch.setattr(_ScriptedPool, "widths", [])
+    jobs = [Job(name, ("f.jpg",), (0.0, 0.0, 1.0, 1.0)) for name in "abcdef"]
+    outcomes = list(runner._pooled_outcomes(jobs, TrackerSpec("opencv", "kcf"), tmp_path, 3, 1, False))
+    assert sorted(o.name for o in outcomes) == list("abcdef")  # one outcome per job
+    assert {o.name: o.status for o in outcomes} == dict(a="done", b="failed", c="done", d="done", e="failed", f="done")
+    assert all("worker process died" in o.error for o in outcomes if o.status == "failed")
+    # Three wide pools break ({a,b,c}, then {d,e,f}); the six suspects then run one per 1-wide pool until a
+    # crash: a and b in the first, c, d and e in the second, f in the third.
+    assert _ScriptedPool.widths == [3, 3, 1, 1, 1]
+    assert caplog.text.count("each runs again alone") == 2

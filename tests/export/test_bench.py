@@ -22,14 +22,6 @@ from bdtrack.models import build_model
 from bdtrack.tracking import Tracker
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def test_clip_is_deterministic_and_draws_the_target_where_its_box_says():
     clip = MovingTargetClip(10, (120, 160), (24, 16), seed=3)
     again = MovingTargetClip(10, (120, 160), (24, 16), seed=3)

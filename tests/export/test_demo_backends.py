@@ -25,6 +25,14 @@ def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
 
 
 def test_demo_refuses_an_unknown_backend(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_info:
         main(["demo", "--backend", "tensorrt"])
+    assert exit_info.value.code == 2
     assert "tensorrt" in capsys.readouterr().err
+
+
+def test_the_cli_offers_the_backends_that_exist():
+    from bdtrack.cli.track import BACKENDS as CLI_BACKENDS
+    from bdtrack.tracking.engines_export import BACKENDS
+
+    assert CLI_BACKENDS == BACKENDS

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from bdtrack.cli.data_synth import parse_size
+from bdtrack.cli.track import BACKENDS
 
 PEERS = ("kcf", "csrt")
 
@@ -27,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--backend",
         default="torch",
-        choices=("torch", "onnxruntime", "openvino"),
+        choices=BACKENDS,
         help="what runs BDTrack's network (exported backends export it on first use; default: torch)",
     )
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")

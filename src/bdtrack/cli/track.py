@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import time
 
+# bdtrack.tracking.engines_export.BACKENDS, spelled out here so that parsing does not import torch
+BACKENDS = ("torch", "onnxruntime", "openvino")
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("track", help="track one target through a video, a folder of frames or a camera")
@@ -25,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--backend",
         default="torch",
-        choices=("torch", "onnxruntime", "openvino"),
+        choices=BACKENDS,
         help="what runs the network (exported backends cache their export; default: torch)",
     )
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")

@@ -11,6 +11,7 @@ was running in the dead process: the pool is restarted and the other sequences g
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import logging
 import math
@@ -313,7 +314,7 @@ def evaluate(
         spec: The tracker to build (once per worker).
         out_dir: The results folder of this tracker on this dataset.
         dataset: Dataset name for the summary.
-        workers: Worker processes; 1 runs in this process.
+        workers: Worker processes; 1 runs in this process (unless ``isolate``).
         threads: Torch/OpenCV threads per worker (default: CPU cores / workers; with one worker the
             libraries' own default is kept).
         integer: Write pytracking/OSTrack tab-separated truncated integers instead of comma floats.
@@ -324,6 +325,8 @@ def evaluate(
     """
     from tqdm import tqdm
 
+    if workers < 1:
+        raise ValueError(f"workers is {workers}; at least 1 is needed")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = RunSummary(spec.label, dataset, str(out_dir))
@@ -343,19 +346,18 @@ def evaluate(
     start = time.perf_counter()
     if jobs:
         tracker = build_tracker(spec)  # also checks the spec before any worker starts
-        pooled = isolate or (workers > 1 and len(jobs) > 1)
+        pooled = isolate or workers > 1
         if pooled:
             tracker = None  # each worker builds its own; free this one (and its device memory)
-        bar = tqdm(total=len(jobs), desc=f"{spec.label} {dataset}".strip(), unit="seq", disable=not progress)
-        if pooled:
             outcomes = _pooled_outcomes(jobs, spec, out_dir, min(workers, len(jobs)), threads, integer)
         else:
             outcomes = _outcomes(tracker, jobs, spec, out_dir, threads, integer)
-        for outcome in outcomes:
-            summary.outcomes.append(outcome)
-            bar.update(1)
-            bar.set_postfix(failed=len(summary.failed), fps=f"{summary.fps:.1f}")
-        bar.close()
+        bar = tqdm(total=len(jobs), desc=f"{spec.label} {dataset}".strip(), unit="seq", disable=not progress)
+        with contextlib.closing(outcomes), bar:  # an interrupted run shuts its workers down
+            for outcome in outcomes:
+                summary.outcomes.append(outcome)
+                bar.update(1)
+                bar.set_postfix(failed=len(summary.failed), fps=f"{summary.fps:.1f}")
     summary.wall_seconds = time.perf_counter() - start
     return summary
 
@@ -417,7 +419,12 @@ def _pooled_outcomes(
                     yield outcome
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-        lost = list(in_flight.values())
+        lost = []
+        for future, job in in_flight.items():
+            if future.done() and not future.cancelled() and future.exception() is None:
+                yield future.result()  # finished before the pool broke
+            else:
+                lost.append(job)
         if len(lost) == 1 or (alone and lost):
             for job in lost:
                 log.error("sequence %s failed: %s", job.name, CRASH_MESSAGE)

@@ -190,7 +190,7 @@ def prune_checkpoints(run_dir: str | Path, keep_last: int, keep_every_epochs: in
     return deleted
 
 
-def network_from_run(source: str | Path):
+def network_from_run(source: str | Path) -> tuple[torch.nn.Module, Path, dict[str, str]]:
     """The trained network of a run folder (its newest checkpoint) or of one checkpoint file.
 
     Returns:
