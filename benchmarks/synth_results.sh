@@ -9,6 +9,7 @@ shift
 steps=${*:-data train eval analyze}
 bd=${BDTRACK:-bdtrack}
 train_root=$work/synth_train
+train_root_b=$work/synth_train_b   # 80 more train sequences (seed 1001) for stage 3
 test_root=$work/synth_test
 results=$work/results
 
@@ -16,6 +17,7 @@ for step in $steps; do
   case $step in
   data)
     $bd data synth --out "$train_root" --split train --sequences 80 --frames 200 --workers 1 --no-progress
+    $bd data synth --out "$train_root_b" --split train --seed 1001 --sequences 80 --frames 200 --workers 1 --no-progress
     $bd data synth --out "$test_root" --split test --sequences 30 --frames 200 --workers 1 --no-progress
     ;;
   train)
@@ -40,8 +42,23 @@ for step in $steps; do
         --out "$work/runs/synth2_$variant" "${resume[@]}" &
     done
     wait
-    $bd export-weights "$work/runs/synth2_mbrv" "$work/bdtrack_synth.safetensors" --half
-    $bd export-weights "$work/runs/synth2_nombrv" "$work/bdtrack_synth_nombrv.safetensors" --half
+    # Stage 3: 48 more epochs from stage 2's weights on both train folders (160 sequences), fresh optimiser,
+    # 2e-4, x0.1 at epoch 40.
+    for variant in mbrv nombrv; do
+      extra=()
+      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
+      resume=(--init-from "$work/runs/synth2_$variant/checkpoints/ckpt_0008_000000.pt")
+      [ -d "$work/runs/synth3_$variant/checkpoints" ] && resume=(--resume auto)
+      $bd train configs/synth_bundled.yaml \
+        "data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]" \
+        train.progress=false train.epochs=48 train.lr=2e-4 train.lr_drop_epoch=40 "${extra[@]}" \
+        --out "$work/runs/synth3_$variant" "${resume[@]}" &
+    done
+    wait
+    python benchmarks/bundle_model.py "$work/runs/synth_mbrv" "$work/runs/synth2_mbrv" "$work/runs/synth3_mbrv" \
+      --out "$work/bdtrack_synth.safetensors"
+    python benchmarks/bundle_model.py "$work/runs/synth_nombrv" "$work/runs/synth2_nombrv" "$work/runs/synth3_nombrv" \
+      --out "$work/bdtrack_synth_nombrv.safetensors"
     ;;
   eval)
     # Dynamic and full side by side, one thread each, so their FPS compare.
@@ -52,7 +69,8 @@ for step in $steps; do
     wait
     $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth_nombrv.safetensors" \
       --device cpu --threads 1 --no-progress --out "$results/BDTrack-noLbr-dynamic/uav123"
-    for peer in kcf csrt mil mosse medianflow tld boosting; do
+    # OpenCV 5.1's legacy Boosting segfaults on 26 of the 30 sequences (docs/evaluation.md): left out.
+    for peer in kcf csrt mil mosse medianflow tld; do
       $bd eval --dataset uav123 --root "$test_root" --tracker opencv:$peer --threads 1 --no-progress \
         --out "$results/OpenCV-$peer/uav123"
     done

@@ -1,0 +1,47 @@
+"""The model bundled with the package: its file, its provenance, and that it tracks a synthetic clip."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors import safe_open
+
+from bdtrack.config import TrackConfig
+from bdtrack.data.synth import generate_sequence
+from bdtrack.evaluation.metrics import score_sequence
+from bdtrack.models import build_model
+from bdtrack.models.checkpoint import BUNDLED_WEIGHTS, load_model
+from bdtrack.tracking import Tracker
+
+
+def test_bundled_file_is_small_half_precision_and_says_how_it_was_made():
+    assert BUNDLED_WEIGHTS.stat().st_size <= 20e6
+    with safe_open(str(BUNDLED_WEIGHTS), "pt") as f:
+        meta = f.metadata()
+        dtypes = {f.get_tensor(k).dtype for k in f.keys() if not k.endswith("num_batches_tracked")}  # noqa: SIM118
+        assert dtypes == {torch.float16}  # BatchNorm's step counters stay integers
+    cfg = json.loads(meta["model_config"])
+    assert (cfg["embed_dim"], cfg["depth"], cfg["num_heads"], cfg["deem"]) == (192, 12, 3, True)  # DeiT-tiny
+    commands = json.loads(meta["training_commands"])
+    stages = sorted(k for k in meta if k.startswith("run_config_stage"))
+    assert len(commands) == len(stages) >= 1 and all(c.startswith("bdtrack train ") for c in commands)
+    assert all("mbrv: true" in meta[k] for k in stages)
+
+
+@pytest.mark.parametrize("policy", ["dynamic", "full"])
+def test_bundled_model_follows_the_demo_target(policy):
+    """The demo clip (seed 1, test-split photographs the model never saw): an untrained network of the
+    same shape loses it, the bundled model holds it."""
+    torch.set_num_threads(1)
+    clip = generate_sequence(1, "test", 0, (640, 360), 60)
+    bundled = load_model(BUNDLED_WEIGHTS)
+    torch.manual_seed(0)
+    untrained = build_model(bundled.cfg).eval()
+    aucs = {}
+    for name, net in (("bundled", bundled), ("untrained", untrained)):
+        tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy))
+        tracker.initialize(clip.frames[0], clip.boxes[0])
+        boxes = [clip.boxes[0]] + [tracker.track(frame).box for frame in clip.frames[1:]]
+        aucs[name] = score_sequence(np.asarray(boxes), clip.boxes, name="demo").auc
+    assert aucs["bundled"] > 0.5 > aucs["untrained"] + 0.2
