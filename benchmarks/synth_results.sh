@@ -55,10 +55,24 @@ for step in $steps; do
         --out "$work/runs/synth3_$variant" "${resume[@]}" &
     done
     wait
-    python benchmarks/bundle_model.py "$work/runs/synth_mbrv" "$work/runs/synth2_mbrv" "$work/runs/synth3_mbrv" \
-      --out "$work/bdtrack_synth.safetensors"
-    python benchmarks/bundle_model.py "$work/runs/synth_nombrv" "$work/runs/synth2_nombrv" "$work/runs/synth3_nombrv" \
-      --out "$work/bdtrack_synth_nombrv.safetensors"
+    # Stage 4: 16 more epochs from stage 3's weights, both train folders, fresh optimiser, 1e-4, x0.1 at 12.
+    for variant in mbrv nombrv; do
+      extra=()
+      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
+      resume=(--init-from "$work/runs/synth3_$variant/checkpoints/ckpt_0048_000000.pt")
+      [ -d "$work/runs/synth4_$variant/checkpoints" ] && resume=(--resume auto)
+      $bd train configs/synth_bundled.yaml \
+        "data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]" \
+        train.progress=false train.epochs=16 train.lr=1e-4 train.lr_drop_epoch=12 "${extra[@]}" \
+        --out "$work/runs/synth4_$variant" "${resume[@]}" &
+    done
+    wait
+    for variant in mbrv nombrv; do
+      suffix=""
+      [ "$variant" = nombrv ] && suffix=_nombrv
+      python benchmarks/bundle_model.py "$work/runs/synth_$variant" "$work/runs/synth2_$variant" \
+        "$work/runs/synth3_$variant" "$work/runs/synth4_$variant" --out "$work/bdtrack_synth$suffix.safetensors"
+    done
     ;;
   eval)
     # Dynamic and full side by side, one thread each, so their FPS compare.
