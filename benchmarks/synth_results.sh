@@ -8,10 +8,28 @@ work=${1:?usage: $0 WORK_DIR [data|train|eval|analyze ...]}
 shift
 steps=${*:-data train eval analyze}
 bd=${BDTRACK:-bdtrack}
+py=${PYTHON:-python}   # the Python that has bdtrack installed
 train_root=$work/synth_train
 train_root_b=$work/synth_train_b   # 80 more train sequences (seed 1001) for stage 3
 test_root=$work/synth_test
 results=$work/results
+
+# stage NAME INIT DATASETS [OVERRIDE...]: train runs/NAME_mbrv and its no-L_br twin runs/NAME_nombrv side by
+# side (one thread each: train.threads in the preset), each from runs/<INIT with the variant appended to its
+# run folder> (none when INIT is empty); a rerun resumes a stage that has checkpoints.
+stage() {
+  local name=$1 init=$2 datasets=$3
+  shift 3
+  for variant in mbrv nombrv; do
+    local extra=() start=()
+    [ "$variant" = nombrv ] && extra=(train.mbrv=false)
+    [ -n "$init" ] && start=(--init-from "$work/runs/${init%%/*}_$variant/${init#*/}")
+    [ -d "$work/runs/${name}_$variant/checkpoints" ] && start=(--resume auto)
+    $bd train configs/synth_bundled.yaml "$datasets" train.progress=false "$@" "${extra[@]}" \
+      --out "$work/runs/${name}_$variant" "${start[@]}" &
+  done
+  wait
+}
 
 for step in $steps; do
   case $step in
@@ -21,56 +39,20 @@ for step in $steps; do
     $bd data synth --out "$test_root" --split test --sequences 30 --frames 200 --workers 1 --no-progress
     ;;
   train)
-    # The two runs share the machine: one thread each (train.threads in the preset).
-    for variant in mbrv nombrv; do
-      extra=()
-      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
-      resume=()
-      [ -d "$work/runs/synth_$variant/checkpoints" ] && resume=(--resume auto)
-      $bd train configs/synth_bundled.yaml "data.datasets=[{name: uav123, root: $train_root}]" \
-        train.progress=false "${extra[@]}" --out "$work/runs/synth_$variant" "${resume[@]}" &
-    done
-    wait
+    both="data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]"
+    # Stage 1: the preset on the first 80 sequences.
+    stage synth "" "data.datasets=[{name: uav123, root: $train_root}]"
     # Stage 2: 8 more epochs from stage 1's weights, fresh optimiser, 2e-4, x0.1 at epoch 6.
-    for variant in mbrv nombrv; do
-      extra=()
-      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
-      resume=(--init-from "$work/runs/synth_$variant/checkpoints/ckpt_0016_000000.pt")
-      [ -d "$work/runs/synth2_$variant/checkpoints" ] && resume=(--resume auto)
-      $bd train configs/synth_bundled.yaml "data.datasets=[{name: uav123, root: $train_root}]" \
-        train.progress=false train.epochs=8 train.lr=2e-4 train.lr_drop_epoch=6 "${extra[@]}" \
-        --out "$work/runs/synth2_$variant" "${resume[@]}" &
-    done
-    wait
-    # Stage 3: 48 more epochs from stage 2's weights on both train folders (160 sequences), fresh optimiser,
-    # 2e-4, x0.1 at epoch 40.
-    for variant in mbrv nombrv; do
-      extra=()
-      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
-      resume=(--init-from "$work/runs/synth2_$variant/checkpoints/ckpt_0008_000000.pt")
-      [ -d "$work/runs/synth3_$variant/checkpoints" ] && resume=(--resume auto)
-      $bd train configs/synth_bundled.yaml \
-        "data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]" \
-        train.progress=false train.epochs=48 train.lr=2e-4 train.lr_drop_epoch=40 "${extra[@]}" \
-        --out "$work/runs/synth3_$variant" "${resume[@]}" &
-    done
-    wait
-    # Stage 4: 16 more epochs from stage 3's weights, both train folders, fresh optimiser, 1e-4, x0.1 at 12.
-    for variant in mbrv nombrv; do
-      extra=()
-      [ "$variant" = nombrv ] && extra=(train.mbrv=false)
-      resume=(--init-from "$work/runs/synth3_$variant/checkpoints/ckpt_0048_000000.pt")
-      [ -d "$work/runs/synth4_$variant/checkpoints" ] && resume=(--resume auto)
-      $bd train configs/synth_bundled.yaml \
-        "data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]" \
-        train.progress=false train.epochs=16 train.lr=1e-4 train.lr_drop_epoch=12 "${extra[@]}" \
-        --out "$work/runs/synth4_$variant" "${resume[@]}" &
-    done
-    wait
+    stage synth2 synth/checkpoints/ckpt_0016_000000.pt "data.datasets=[{name: uav123, root: $train_root}]" \
+      train.epochs=8 train.lr=2e-4 train.lr_drop_epoch=6
+    # Stage 3: 48 more epochs on both train folders (160 sequences), fresh optimiser, 2e-4, x0.1 at epoch 40.
+    stage synth3 synth2/checkpoints/ckpt_0008_000000.pt "$both" train.epochs=48 train.lr=2e-4 train.lr_drop_epoch=40
+    # Stage 4: 16 more epochs, both train folders, fresh optimiser, 1e-4, x0.1 at epoch 12.
+    stage synth4 synth3/checkpoints/ckpt_0048_000000.pt "$both" train.epochs=16 train.lr=1e-4 train.lr_drop_epoch=12
     for variant in mbrv nombrv; do
       suffix=""
       [ "$variant" = nombrv ] && suffix=_nombrv
-      python benchmarks/bundle_model.py "$work/runs/synth_$variant" "$work/runs/synth2_$variant" \
+      $py benchmarks/bundle_model.py "$work/runs/synth_$variant" "$work/runs/synth2_$variant" \
         "$work/runs/synth3_$variant" "$work/runs/synth4_$variant" --out "$work/bdtrack_synth$suffix.safetensors"
     done
     ;;

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from bdtrack.cli.data_synth import parse_size
-from bdtrack.cli.track import BACKENDS
+from bdtrack.cli.track import add_backend_arguments
 
 PEERS = ("kcf", "csrt")
 
@@ -25,13 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=parse_size, default="640x360", metavar="WxH", help="frame size (default: 640x360)")
     p.add_argument("--device", default="cpu", help="device for BDTrack (default: cpu)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
-    p.add_argument(
-        "--backend",
-        default="torch",
-        choices=BACKENDS,
-        help="what runs BDTrack's network (exported backends export it on first use; default: torch)",
-    )
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")
+    add_backend_arguments(p)
     p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
     p.set_defaults(func=run)
 

@@ -25,14 +25,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--boxes", help="write one x,y,w,h line per frame here")
     p.add_argument("--max-frames", type=int, default=0, help="stop after this many frames (0: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_backend_arguments(p: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--precision``, as ``Tracker.from_weights`` / ``from_net`` take them."""
     p.add_argument(
         "--backend",
         default="torch",
         choices=BACKENDS,
-        help="what runs the network (exported backends cache their export; default: torch)",
+        help="what runs the network (exported backends export it on first use and cache it; default: torch)",
     )
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
