@@ -11,6 +11,8 @@ bd=${BDTRACK:-bdtrack}
 py=${PYTHON:-python}   # the Python that has bdtrack installed
 train_root=$work/synth_train
 train_root_b=$work/synth_train_b   # 80 more train sequences (seed 1001) for stage 3
+train_root_c=$work/synth_train_c   # and 80 more (seed 1002) for stage 5
+train_root_d=$work/synth_train_d   # and 80 more (seed 1004) for stage 6
 test_root=$work/synth_test
 results=$work/results
 
@@ -36,10 +38,14 @@ for step in $steps; do
   data)
     $bd data synth --out "$train_root" --split train --sequences 80 --frames 200 --workers 1 --no-progress
     $bd data synth --out "$train_root_b" --split train --seed 1001 --sequences 80 --frames 200 --workers 1 --no-progress
+    $bd data synth --out "$train_root_c" --split train --seed 1002 --sequences 80 --frames 200 --workers 1 --no-progress
+    $bd data synth --out "$train_root_d" --split train --seed 1004 --sequences 80 --frames 200 --workers 1 --no-progress
     $bd data synth --out "$test_root" --split test --sequences 30 --frames 200 --workers 1 --no-progress
     ;;
   train)
     both="data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]"
+    three="data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}, {name: uav123, root: $train_root_c}]"
+    four="${three%]}, {name: uav123, root: $train_root_d}]"
     # Stage 1: the preset on the first 80 sequences.
     stage synth "" "data.datasets=[{name: uav123, root: $train_root}]"
     # Stage 2: 8 more epochs from stage 1's weights, fresh optimiser, 2e-4, x0.1 at epoch 6.
@@ -49,11 +55,16 @@ for step in $steps; do
     stage synth3 synth2/checkpoints/ckpt_0008_000000.pt "$both" train.epochs=48 train.lr=2e-4 train.lr_drop_epoch=40
     # Stage 4: 16 more epochs, both train folders, fresh optimiser, 1e-4, x0.1 at epoch 12.
     stage synth4 synth3/checkpoints/ckpt_0048_000000.pt "$both" train.epochs=16 train.lr=1e-4 train.lr_drop_epoch=12
+    # Stage 5: 32 more epochs on all three train folders (240 sequences), fresh optimiser, 1e-4, x0.1 at 26.
+    stage synth5 synth4/checkpoints/ckpt_0016_000000.pt "$three" train.epochs=32 train.lr=1e-4 train.lr_drop_epoch=26
+    # Stage 6: 24 more epochs on all four train folders (320 sequences), fresh optimiser, 1e-4, x0.1 at 19.
+    stage synth6 synth5/checkpoints/ckpt_0032_000000.pt "$four" train.epochs=24 train.lr=1e-4 train.lr_drop_epoch=19
     for variant in mbrv nombrv; do
       suffix=""
       [ "$variant" = nombrv ] && suffix=_nombrv
       $py benchmarks/bundle_model.py "$work/runs/synth_$variant" "$work/runs/synth2_$variant" \
-        "$work/runs/synth3_$variant" "$work/runs/synth4_$variant" --out "$work/bdtrack_synth$suffix.safetensors"
+        "$work/runs/synth3_$variant" "$work/runs/synth4_$variant" "$work/runs/synth5_$variant" \
+        "$work/runs/synth6_$variant" --out "$work/bdtrack_synth$suffix.safetensors"
     done
     ;;
   eval)

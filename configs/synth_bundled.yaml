@@ -4,8 +4,9 @@
 # one CPU session can train; everything else is the paper's recipe scaled to the budget.
 #   bdtrack data synth --out SYNTH_TRAIN --split train --sequences 80 --frames 200
 #   bdtrack train configs/synth_bundled.yaml 'data.datasets=[{name: uav123, root: SYNTH_TRAIN}]' --out RUN
-# then three continuation stages (--init-from, overrides of epochs and lr; stages 3 and 4 also on 80 more
-# sequences of seed 1001): the commands are in src/bdtrack/assets/bdtrack_synth.md and benchmarks/synth_results.sh.
+# then five continuation stages (--init-from, overrides of epochs and lr; from stage 3 on also on more
+# train sequences of other seeds): the commands are in src/bdtrack/assets/bdtrack_synth.md and
+# benchmarks/synth_results.sh.
 # The MBRV ablation is the same chain with train.mbrv=false (same seed, same budget).
 name: synth_bundled
 model:
