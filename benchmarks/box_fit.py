@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bdtrack.data.registry import get_dataset, resolve_root
+from bdtrack.data.registry import DatasetLayoutError, load_dataset
+from bdtrack.data.sequence import valid_boxes
 from bdtrack.evaluation import results as rf
-from bdtrack.evaluation.metrics import iou
+from bdtrack.evaluation.metrics import centers, iou
 
 SIZE_BINS = ((0, 20), (20, 35), (35, 60), (60, float("inf")))
 
@@ -27,8 +28,7 @@ SIZE_BINS = ((0, 20), (20, 35), (35, 60), (60, float("inf")))
 def fit_stats(pred: np.ndarray, gt: np.ndarray) -> dict[str, np.ndarray]:
     """Per-frame IoU, log size ratios, normalised centre offsets and target size of matched rows."""
     ratio_w, ratio_h = np.log(pred[:, 2] / gt[:, 2]), np.log(pred[:, 3] / gt[:, 3])
-    dx = (pred[:, 0] + pred[:, 2] / 2 - gt[:, 0] - gt[:, 2] / 2) / gt[:, 2]
-    dy = (pred[:, 1] + pred[:, 3] / 2 - gt[:, 1] - gt[:, 3] / 2) / gt[:, 3]
+    dx, dy = ((centers(pred) - centers(gt)) / gt[:, 2:4]).T
     return {
         "iou": iou(pred, gt),
         "lw": ratio_w,
@@ -58,14 +58,18 @@ def main() -> None:
     ap.add_argument("--split", help="split (default: the dataset's first)")
     ap.add_argument("--min-iou", type=float, default=0.3, help="frames that count as held (default: 0.3)")
     args = ap.parse_args()
-    spec = get_dataset(args.dataset)
-    sequences = spec.load(resolve_root(spec, args.root), args.split or spec.splits[0])
+    try:
+        sequences = load_dataset(args.dataset, args.root, args.split)
+    except DatasetLayoutError as err:
+        raise SystemExit(f"--dataset {args.dataset} --root {args.root}: {err}") from None
+    if not sequences:
+        raise SystemExit(f"--dataset {args.dataset} --root {args.root}: no sequences")
     for folder in args.results:
         preds, gts = [], []
         for seq in sequences:
             path = rf.find_result(folder, seq.name)
             if path is None:
-                raise SystemExit(f"{folder}: no result for {seq.name}")
+                raise SystemExit(f"{folder}: no result file for sequence {seq.name} (expected {folder}/{seq.name}.txt)")
             pred = rf.read_result(path)
             if len(pred) != len(seq.boxes):
                 raise SystemExit(f"{path}: {len(pred)} rows for {len(seq.boxes)} frames of {seq.name}")
@@ -74,7 +78,7 @@ def main() -> None:
             preds.append(pred[rows])
             gts.append(seq.boxes[rows])
         pred, gt = np.concatenate(preds), np.concatenate(gts)
-        ok = np.isfinite(pred).all(axis=1) & (pred[:, 2] > 0) & (pred[:, 3] > 0)
+        ok = valid_boxes(pred)
         s = fit_stats(pred[ok], gt[ok])
         held = s["iou"] > args.min_iou
         print(f"{folder}: {len(gt)} scored frames, {int(held.sum())} with IoU > {args.min_iou}")

@@ -31,7 +31,7 @@ def group(node_type: str, layers: str) -> str:
     """A readable group for one executed node of the compiled model."""
     if node_type == "Subgraph" and "Softmax" in layers:
         return "attention core (fused MatMul-Softmax-MatMul)"
-    if node_type == "MatMul":
+    if node_type == "MatMul" and "/attn/" in layers:
         return "attention core: MatMul"
     if node_type == "Softmax":
         return "attention core: Softmax"
@@ -56,6 +56,8 @@ def main() -> None:
     ap.add_argument("--no-snippets", action="store_true", help="compile with SNIPPETS_MODE=DISABLE")
     ap.add_argument("--weights", help="weights file (default: random bdtrack_deit_tiny weights)")
     args = ap.parse_args()
+    if args.requests < 1 or args.warmup < 0:
+        raise SystemExit(f"--requests {args.requests} must be >= 1 and --warmup {args.warmup} >= 0")
     ov = require("openvino", "this benchmark")
 
     net = load_net(args.weights, "bdtrack_deit_tiny").eval()
@@ -67,8 +69,8 @@ def main() -> None:
     conf = compile_config(args.precision, args.threads or None)
     with tempfile.TemporaryDirectory() as tmp:
         manifest = export_openvino(net, tmp)
-        if args.graph not in manifest.graphs or args.graph in ("template", "trackervit"):
-            graphs = sorted(g for g in manifest.graphs if g == "full" or g.startswith("depth_"))
+        graphs = sorted(g for g in manifest.graphs if g == "full" or g.startswith("depth_"))
+        if args.graph not in graphs:
             raise SystemExit(f"--graph {args.graph!r} is not one of {', '.join(graphs)}")
         if args.graph == "full":
             inputs = {"template": template, "search": search}

@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--dataset", default="uav123")
     ap.add_argument("--resamples", type=int, default=10000)
     args = ap.parse_args()
+    if args.resamples < 100:
+        raise SystemExit(f"--resamples {args.resamples}: use at least 100")
     scores = json.loads(args.scores.read_text())
     per_seq = {}
     for name in (args.a, args.b):
@@ -50,10 +52,16 @@ def main() -> None:
     names = sorted(set(per_seq[args.a]) & set(per_seq[args.b]))
     if len(names) < 2:
         raise SystemExit(f"{args.a} and {args.b} share {len(names)} scored sequences; at least 2 are needed")
-    print(f"{args.a} - {args.b} on {len(names)} {args.dataset} sequences, {args.resamples} paired resamples")
+    counts = f"{args.a} has {len(per_seq[args.a])}, {args.b} {len(per_seq[args.b])}"
+    print(f"{args.a} - {args.b} on the {len(names)} {args.dataset} sequences both have ({counts})")
+    print(f"{args.resamples} paired resamples; per-sequence sd with ddof 0")
     for key, label in METRICS:
         a = np.array([per_seq[args.a][n][key] for n in names]) * 100
         b = np.array([per_seq[args.b][n][key] for n in names]) * 100
+        for name, values in ((args.a, a), (args.b, b)):
+            if not np.isfinite(values).all():
+                bad = names[int(np.flatnonzero(~np.isfinite(values))[0])]
+                raise SystemExit(f"{args.scores}: {name} has no finite {key} for sequence {bad}")
         r = paired_bootstrap(a, b, args.resamples)
         print(
             f"{label:5s} {a.mean():5.1f} vs {b.mean():5.1f}: {r['diff']:+5.1f} points, 95 % interval "

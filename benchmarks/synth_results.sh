@@ -14,6 +14,7 @@ train_root_b=$work/synth_train_b   # 80 more train sequences (seed 1001) for sta
 train_root_c=$work/synth_train_c   # and 80 more (seed 1002) for stage 5
 train_root_d=$work/synth_train_d   # and 80 more (seed 1004) for stage 6
 test_root=$work/synth_test
+check_root=$work/synth_check   # 10 train-split sequences (seed 1003) nobody trains on: box fit on train photos
 results=$work/results
 
 # stage NAME INIT DATASETS [OVERRIDE...]: train runs/NAME_mbrv and its no-L_br twin runs/NAME_nombrv side by
@@ -41,6 +42,7 @@ for step in $steps; do
     $bd data synth --out "$train_root_c" --split train --seed 1002 --sequences 80 --frames 200 --workers 1 --no-progress
     $bd data synth --out "$train_root_d" --split train --seed 1004 --sequences 80 --frames 200 --workers 1 --no-progress
     $bd data synth --out "$test_root" --split test --sequences 30 --frames 200 --workers 1 --no-progress
+    $bd data synth --out "$check_root" --split train --seed 1003 --sequences 10 --frames 200 --workers 1 --no-progress
     ;;
   train)
     both="data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]"
@@ -81,9 +83,17 @@ for step in $steps; do
       $bd eval --dataset uav123 --root "$test_root" --tracker opencv:$peer --threads 1 --no-progress \
         --out "$results/OpenCV-$peer/uav123"
     done
+    $bd eval --dataset uav123 --root "$check_root" --weights "$work/bdtrack_synth.safetensors" --device cpu \
+      --threads 2 --no-progress --out "$work/results_check/BDTrack-dynamic/uav123"
     ;;
   analyze)
-    $bd analyze "$results" --dataset uav123 --root "$test_root" --out "$work/analysis" --cle-sequence synth_test_0000
+    $bd analyze "$results" --dataset uav123 --root "$test_root" --out "$work/analysis" --cle-sequence synth_test_0001
+    for other in OpenCV-csrt BDTrack-noLbr-dynamic BDTrack-full; do
+      $py benchmarks/paired_bootstrap.py "$work/analysis/scores.json" BDTrack-dynamic $other
+    done
+    $py benchmarks/box_fit.py --dataset uav123 --root "$test_root" "$results/BDTrack-dynamic/uav123" \
+      "$results/OpenCV-csrt/uav123"
+    $py benchmarks/box_fit.py --dataset uav123 --root "$check_root" "$work/results_check/BDTrack-dynamic/uav123"
     ;;
   *)
     echo "unknown step $step (data, train, eval, analyze)" >&2
