@@ -1,6 +1,7 @@
 """Where the time of one OpenVINO request goes: per-operation totals from the CPU plugin's perf counters.
 
-Exports the network (random ``bdtrack_deit_tiny`` weights unless ``--weights``), compiles one graph of the
+Exports the network (random ``bdtrack_deit_tiny`` weights unless ``--weights``) to the export cache that
+``Tracker(..., backend="openvino")`` uses, or reuses the export there, compiles one graph of the
 staged export (``full`` by default, or ``depth_k``) with the settings the tracker uses plus
 ``PERF_COUNT``, runs it on fixed crops and prints, per executed operation kind, the ms per request and
 its share of the counted total. Operations are grouped by what they compute: the attention core (the
@@ -17,14 +18,14 @@ from __future__ import annotations
 import argparse
 import collections
 import statistics
-import tempfile
 import time
 
 import numpy as np
 
 from bdtrack.cli.export import load_net
 from bdtrack.export import require
-from bdtrack.export.openvino import compile_config, export_openvino
+from bdtrack.export.openvino import compile_config
+from bdtrack.tracking.engines_export import ensure_export
 
 
 def group(node_type: str, layers: str) -> str:
@@ -67,20 +68,19 @@ def main() -> None:
     search = rng.integers(0, 256, (1, cfg.search_size, cfg.search_size, 3), dtype=np.uint8)
     core = ov.Core()
     conf = compile_config(args.precision, args.threads or None)
-    with tempfile.TemporaryDirectory() as tmp:
-        manifest = export_openvino(net, tmp)
-        graphs = sorted(g for g in manifest.graphs if g == "full" or g.startswith("depth_"))
-        if args.graph not in graphs:
-            raise SystemExit(f"--graph {args.graph!r} is not one of {', '.join(graphs)}")
-        if args.graph == "full":
-            inputs = {"template": template, "search": search}
-        else:  # depth_k reads the template tokens that the template graph computes once per track
-            tokens = core.compile_model(core.read_model(str(manifest.path("template"))), "CPU", conf)
-            inputs = {"template_tokens": tokens({"template": template})["template_tokens"], "search": search}
-        conf["PERF_COUNT"] = True
-        if args.no_snippets:
-            conf["SNIPPETS_MODE"] = "DISABLE"
-        compiled = core.compile_model(core.read_model(str(manifest.path(args.graph))), "CPU", conf)
+    manifest = ensure_export(net, runtime_format="openvino")
+    graphs = sorted(g for g in manifest.graphs if g == "full" or g.startswith("depth_"))
+    if args.graph not in graphs:
+        raise SystemExit(f"--graph {args.graph!r} is not one of {', '.join(graphs)}")
+    if args.graph == "full":
+        inputs = {"template": template, "search": search}
+    else:  # depth_k reads the template tokens that the template graph computes once per track
+        tokens = core.compile_model(core.read_model(str(manifest.path("template"))), "CPU", conf)
+        inputs = {"template_tokens": tokens({"template": template})["template_tokens"], "search": search}
+    conf["PERF_COUNT"] = True
+    if args.no_snippets:
+        conf["SNIPPETS_MODE"] = "DISABLE"
+    compiled = core.compile_model(core.read_model(str(manifest.path(args.graph))), "CPU", conf)
     req = compiled.create_infer_request()
 
     for _ in range(args.warmup):

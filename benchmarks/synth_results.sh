@@ -37,22 +37,25 @@ stage() {
 for step in $steps; do
   case $step in
   data)
-    $bd data synth --out "$train_root" --split train --sequences 80 --frames 200 --workers 1 --no-progress
-    $bd data synth --out "$train_root_b" --split train --seed 1001 --sequences 80 --frames 200 --workers 1 --no-progress
-    $bd data synth --out "$train_root_c" --split train --seed 1002 --sequences 80 --frames 200 --workers 1 --no-progress
-    $bd data synth --out "$train_root_d" --split train --seed 1004 --sequences 80 --frames 200 --workers 1 --no-progress
-    $bd data synth --out "$test_root" --split test --sequences 30 --frames 200 --workers 1 --no-progress
-    $bd data synth --out "$check_root" --split train --seed 1003 --sequences 10 --frames 200 --workers 1 --no-progress
+    # synth OUT SPLIT SEED SEQUENCES (1000 and 2000 are the generator's default train and test seeds)
+    synth() { $bd data synth --out "$1" --split "$2" --seed "$3" --sequences "$4" --frames 200 --workers 1 --no-progress; }
+    synth "$train_root" train 1000 80
+    synth "$train_root_b" train 1001 80
+    synth "$train_root_c" train 1002 80
+    synth "$train_root_d" train 1004 80
+    synth "$test_root" test 2000 30
+    synth "$check_root" train 1003 10
     ;;
   train)
-    both="data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}]"
-    three="data.datasets=[{name: uav123, root: $train_root}, {name: uav123, root: $train_root_b}, {name: uav123, root: $train_root_c}]"
+    # Each list is the one before with one more train folder.
+    one="data.datasets=[{name: uav123, root: $train_root}]"
+    both="${one%]}, {name: uav123, root: $train_root_b}]"
+    three="${both%]}, {name: uav123, root: $train_root_c}]"
     four="${three%]}, {name: uav123, root: $train_root_d}]"
     # Stage 1: the preset on the first 80 sequences.
-    stage synth "" "data.datasets=[{name: uav123, root: $train_root}]"
+    stage synth "" "$one"
     # Stage 2: 8 more epochs from stage 1's weights, fresh optimiser, 2e-4, x0.1 at epoch 6.
-    stage synth2 synth/checkpoints/ckpt_0016_000000.pt "data.datasets=[{name: uav123, root: $train_root}]" \
-      train.epochs=8 train.lr=2e-4 train.lr_drop_epoch=6
+    stage synth2 synth/checkpoints/ckpt_0016_000000.pt "$one" train.epochs=8 train.lr=2e-4 train.lr_drop_epoch=6
     # Stage 3: 48 more epochs on both train folders (160 sequences), fresh optimiser, 2e-4, x0.1 at epoch 40.
     stage synth3 synth2/checkpoints/ckpt_0008_000000.pt "$both" train.epochs=48 train.lr=2e-4 train.lr_drop_epoch=40
     # Stage 4: 16 more epochs, both train folders, fresh optimiser, 1e-4, x0.1 at epoch 12.
@@ -64,9 +67,9 @@ for step in $steps; do
     for variant in mbrv nombrv; do
       suffix=""
       [ "$variant" = nombrv ] && suffix=_nombrv
-      $py benchmarks/bundle_model.py "$work/runs/synth_$variant" "$work/runs/synth2_$variant" \
-        "$work/runs/synth3_$variant" "$work/runs/synth4_$variant" "$work/runs/synth5_$variant" \
-        "$work/runs/synth6_$variant" --out "$work/bdtrack_synth$suffix.safetensors"
+      runs=()
+      for name in synth synth2 synth3 synth4 synth5 synth6; do runs+=("$work/runs/${name}_$variant"); done
+      $py benchmarks/bundle_model.py "${runs[@]}" --out "$work/bdtrack_synth$suffix.safetensors"
     done
     ;;
   eval)
