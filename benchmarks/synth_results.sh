@@ -13,6 +13,8 @@ train_root=$work/synth_train
 train_root_b=$work/synth_train_b   # 80 more train sequences (seed 1001) for stage 3
 train_root_c=$work/synth_train_c   # and 80 more (seed 1002) for stage 5
 train_root_d=$work/synth_train_d   # and 80 more (seed 1004) for stage 6
+train_root_e=$work/synth_train_e   # and 2 x 80 more (seeds 1005, 1006) with the extended train photos for stage 7
+train_root_f=$work/synth_train_f
 test_root=$work/synth_test
 check_root=$work/synth_check   # 10 train-split sequences (seed 1003) nobody trains on: box fit on train photos
 results=$work/results
@@ -37,12 +39,19 @@ stage() {
 for step in $steps; do
   case $step in
   data)
-    # synth OUT SPLIT SEED SEQUENCES (1000 and 2000 are the generator's default train and test seeds)
-    synth() { $bd data synth --out "$1" --split "$2" --seed "$3" --sequences "$4" --frames 200 --workers 1 --no-progress; }
+    # synth OUT SPLIT SEED SEQUENCES [FLAG...] (1000 and 2000 are the generator's default train and test seeds)
+    synth() {
+      local out=$1 split=$2 seed=$3 n=$4
+      shift 4
+      $bd data synth --out "$out" --split "$split" --seed "$seed" --sequences "$n" --frames 200 --workers 1 \
+        --no-progress "$@"
+    }
     synth "$train_root" train 1000 80
     synth "$train_root_b" train 1001 80
     synth "$train_root_c" train 1002 80
     synth "$train_root_d" train 1004 80
+    synth "$train_root_e" train 1005 80 --photos extended
+    synth "$train_root_f" train 1006 80 --photos extended
     synth "$test_root" test 2000 30
     synth "$check_root" train 1003 10
     ;;
@@ -52,6 +61,7 @@ for step in $steps; do
     both="${one%]}, {name: uav123, root: $train_root_b}]"
     three="${both%]}, {name: uav123, root: $train_root_c}]"
     four="${three%]}, {name: uav123, root: $train_root_d}]"
+    six="${four%]}, {name: uav123, root: $train_root_e}, {name: uav123, root: $train_root_f}]"
     # Stage 1: the preset on the first 80 sequences.
     stage synth "" "$one"
     # Stage 2: 8 more epochs from stage 1's weights, fresh optimiser, 2e-4, x0.1 at epoch 6.
@@ -64,11 +74,14 @@ for step in $steps; do
     stage synth5 synth4/checkpoints/ckpt_0016_000000.pt "$three" train.epochs=32 train.lr=1e-4 train.lr_drop_epoch=26
     # Stage 6: 24 more epochs on all four train folders (320 sequences), fresh optimiser, 1e-4, x0.1 at 19.
     stage synth6 synth5/checkpoints/ckpt_0032_000000.pt "$four" train.epochs=24 train.lr=1e-4 train.lr_drop_epoch=19
+    # Stage 7: 32 more epochs on six train folders (480 sequences; the last 160 with the extended photos),
+    # fresh optimiser, 1e-4, x0.1 at 26.
+    stage synth7 synth6/checkpoints/ckpt_0024_000000.pt "$six" train.epochs=32 train.lr=1e-4 train.lr_drop_epoch=26
     for variant in mbrv nombrv; do
       suffix=""
       [ "$variant" = nombrv ] && suffix=_nombrv
       runs=()
-      for name in synth synth2 synth3 synth4 synth5 synth6; do runs+=("$work/runs/${name}_$variant"); done
+      for name in synth synth2 synth3 synth4 synth5 synth6 synth7; do runs+=("$work/runs/${name}_$variant"); done
       $py benchmarks/bundle_model.py "${runs[@]}" --out "$work/bdtrack_synth$suffix.safetensors"
     done
     ;;

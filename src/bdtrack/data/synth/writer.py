@@ -34,7 +34,7 @@ from bdtrack.data.annotations import write_boxes
 from bdtrack.data.synth.attributes import ATTRIBUTES, AttributeThresholds, compute_attributes
 from bdtrack.data.synth.render import Rendered, decode, render
 from bdtrack.data.synth.scene import ScenePlan, sample_scene, sequence_name, sequence_rng
-from bdtrack.data.synth.sources import SPLITS, SourcePool, check_sources, source_pool
+from bdtrack.data.synth.sources import PHOTO_SETS, SPLITS, SourcePool, check_sources, source_pool
 from bdtrack.utils.io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -73,10 +73,13 @@ class SynthSettings:
     frames: int = DEFAULT_FRAMES
     backgrounds: str | None = None
     objects: str | None = None
+    photos: str = "base"
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise SynthError(f"split {self.split!r} is not one of {', '.join(SPLITS)}")
+        if self.photos not in PHOTO_SETS:
+            raise SynthError(f"photo set {self.photos!r} is not one of {', '.join(PHOTO_SETS)}")
         w, h = self.size
         if w < 64 or h < 64:
             raise SynthError(f"frame size {w}x{h} is too small (at least 64x64)")
@@ -84,7 +87,7 @@ class SynthSettings:
             raise SynthError(f"frames per sequence is {self.frames}; at least 2 are needed")
 
     def key(self) -> dict:
-        return {
+        key = {
             "version": GENERATOR_VERSION,
             "split": self.split,
             "seed": int(self.seed),
@@ -93,6 +96,10 @@ class SynthSettings:
             "backgrounds": self.backgrounds,
             "objects": self.objects,
         }
+        # The base set leaves the key as it was before photo sets existed, so those folders still resume.
+        if self.photos != "base":
+            key["photos"] = self.photos
+        return key
 
 
 def _seed(split: str, seed: int | None) -> int:
@@ -101,8 +108,8 @@ def _seed(split: str, seed: int | None) -> int:
 
 
 @functools.lru_cache(maxsize=8)
-def _pool(split: str, backgrounds: str | None, objects: str | None) -> SourcePool:
-    return source_pool(split, backgrounds, objects)
+def _pool(split: str, backgrounds: str | None, objects: str | None, photos: str = "base") -> SourcePool:
+    return source_pool(split, backgrounds, objects, photos)
 
 
 def _round(values: np.ndarray, digits: int) -> list:
@@ -143,7 +150,7 @@ def _sequence_meta(plan: ScenePlan, rendered: Rendered, flags: dict, values: dic
 
 
 def _generate(settings: SynthSettings, index: int, progress: Callable[[int], None] | None = None):
-    pool = _pool(settings.split, settings.backgrounds, settings.objects)
+    pool = _pool(settings.split, settings.backgrounds, settings.objects, settings.photos)
     rng = sequence_rng(settings.seed, settings.split, index)
     plan = sample_scene(rng, pool, sequence_name(settings.split, index), settings.size, settings.frames)
     rendered = render(plan, int(rng.integers(2**62)), progress=progress)
@@ -163,6 +170,7 @@ def generate_sequence(
     frames: int = DEFAULT_FRAMES,
     backgrounds: str | Path | None = None,
     objects: str | Path | None = None,
+    photos: str = "base",
 ) -> SynthSequence:
     """Generates sequence ``index`` of ``split`` in memory: the same pixels ``write_benchmark`` writes.
 
@@ -177,6 +185,7 @@ def generate_sequence(
         int(frames),
         str(backgrounds) if backgrounds else None,
         str(objects) if objects else None,
+        photos,
     )
     plan, rendered, flags, values = _generate(settings, index)
     meta = _sequence_meta(plan, rendered, flags, values, index)
@@ -285,6 +294,7 @@ def write_benchmark(
     frames: int = DEFAULT_FRAMES,
     backgrounds: str | Path | None = None,
     objects: str | Path | None = None,
+    photos: str = "base",
     workers: int = 1,
     progress: bool = True,
 ) -> BenchmarkReport:
@@ -300,8 +310,9 @@ def write_benchmark(
         int(frames),
         str(Path(backgrounds).expanduser().resolve()) if backgrounds else None,
         str(Path(objects).expanduser().resolve()) if objects else None,
+        photos,
     )
-    check_sources(_pool(settings.split, settings.backgrounds, settings.objects))
+    check_sources(_pool(settings.split, settings.backgrounds, settings.objects, settings.photos))
     root = Path(out).expanduser()
     root.mkdir(parents=True, exist_ok=True)
     paths = Paths(root)
@@ -341,7 +352,7 @@ def write_benchmark(
         bar.close()
     seconds = time.perf_counter() - start
 
-    pool_ = _pool(settings.split, settings.backgrounds, settings.objects)
+    pool_ = _pool(settings.split, settings.backgrounds, settings.objects, settings.photos)
     meta = {
         "generator": "bdtrack.data.synth",
         "version": GENERATOR_VERSION,
