@@ -50,7 +50,8 @@ def _datasets(config_text: str) -> str:
         if meta.is_file():
             m = json.loads(meta.read_text())
             s = m["settings"]
-            parts.append(f"{s['split']} split seed {s['seed']}, {len(m['sequences'])} x {s['frames']} frames")
+            photos = f", {s['photos']} photos" if "photos" in s else ""
+            parts.append(f"{s['split']} split seed {s['seed']}{photos}, {len(m['sequences'])} x {s['frames']} frames")
         else:
             parts.append(f"{ds['name']} at {ds['root']}")
     return "; ".join(parts)

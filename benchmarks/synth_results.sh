@@ -15,7 +15,8 @@ train_root_c=$work/synth_train_c   # and 80 more (seed 1002) for stage 5
 train_root_d=$work/synth_train_d   # and 80 more (seed 1004) for stage 6
 train_root_e=$work/synth_train_e   # and 2 x 80 more (seeds 1005, 1006) with the extended train photos for stage 7
 train_root_f=$work/synth_train_f
-test_root=$work/synth_test
+test_root=$work/synth_test       # 100 test sequences (seed 2000)
+test30_root=$work/synth_test30   # their first 30 (the same files): the 30-sequence split of earlier releases
 check_root=$work/synth_check   # 10 train-split sequences (seed 1003) nobody trains on: box fit on train photos
 results=$work/results
 
@@ -52,7 +53,8 @@ for step in $steps; do
     synth "$train_root_d" train 1004 80
     synth "$train_root_e" train 1005 80 --photos extended
     synth "$train_root_f" train 1006 80 --photos extended
-    synth "$test_root" test 2000 30
+    synth "$test_root" test 2000 100
+    synth "$test30_root" test 2000 30
     synth "$check_root" train 1003 10
     ;;
   train)
@@ -104,8 +106,12 @@ for step in $steps; do
     ;;
   analyze)
     $bd analyze "$results" --dataset uav123 --root "$test_root" --out "$work/analysis" --cle-sequence synth_test_0001
-    for other in OpenCV-csrt BDTrack-noLbr-dynamic BDTrack-full; do
-      $py benchmarks/paired_bootstrap.py "$work/analysis/scores.json" BDTrack-dynamic $other
+    # The same results scored on the first 30 sequences only (the other 70 result files are not read).
+    $bd analyze "$results" --dataset uav123 --root "$test30_root" --out "$work/analysis30" --no-plots
+    for scores in "$work/analysis" "$work/analysis30"; do
+      for other in OpenCV-csrt BDTrack-noLbr-dynamic BDTrack-full; do
+        $py benchmarks/paired_bootstrap.py "$scores/scores.json" BDTrack-dynamic $other
+      done
     done
     $py benchmarks/box_fit.py --dataset uav123 --root "$test_root" "$results/BDTrack-dynamic/uav123" \
       "$results/OpenCV-csrt/uav123"
