@@ -16,7 +16,7 @@ train_root_d=$work/synth_train_d   # and 80 more (seed 1004) for stage 6
 train_root_e=$work/synth_train_e   # and 2 x 80 more (seeds 1005, 1006) with the extended train photos for stage 7
 train_root_f=$work/synth_train_f
 test_root=$work/synth_test       # 100 test sequences (seed 2000)
-test30_root=$work/synth_test30   # their first 30 (the same files): the 30-sequence split of earlier releases
+test30_root=$work/synth_test30   # their first 30, generated again (identical files): the earlier releases' split
 check_root=$work/synth_check   # 10 train-split sequences (seed 1003) nobody trains on: box fit on train photos
 results=$work/results
 
@@ -88,6 +88,14 @@ for step in $steps; do
     done
     ;;
   eval)
+    # eval skips sequences that already have results: results of other weights would be mixed in. So the
+    # BDTrack results are dropped when the weights they came from (recorded beside them) have changed.
+    weights_id=$({ cat "$work/bdtrack_synth.safetensors" "$work/bdtrack_synth_nombrv.safetensors" || true; } | sha1sum | cut -c1-40)
+    if [ "$(cat "$results/.weights.sha1" 2>/dev/null)" != "$weights_id" ]; then
+      rm -rf "$results"/BDTrack-* "$work/results_check"
+      mkdir -p "$results"
+      echo "$weights_id" > "$results/.weights.sha1"
+    fi
     # Dynamic and full side by side, one thread each, so their FPS compare.
     for policy in dynamic full; do
       $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth.safetensors" \
@@ -96,7 +104,7 @@ for step in $steps; do
     wait
     $bd eval --dataset uav123 --root "$test_root" --weights "$work/bdtrack_synth_nombrv.safetensors" \
       --device cpu --threads 1 --no-progress --out "$results/BDTrack-noLbr-dynamic/uav123"
-    # OpenCV 5.1's legacy Boosting segfaults on 26 of the 30 sequences (docs/evaluation.md): left out.
+    # OpenCV 5.1's legacy Boosting segfaults on 26 of the first 30 sequences (docs/evaluation.md): left out.
     for peer in kcf csrt mil mosse medianflow tld; do
       $bd eval --dataset uav123 --root "$test_root" --tracker opencv:$peer --threads 1 --no-progress \
         --out "$results/OpenCV-$peer/uav123"

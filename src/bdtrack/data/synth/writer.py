@@ -108,7 +108,7 @@ def _seed(split: str, seed: int | None) -> int:
 
 
 @functools.lru_cache(maxsize=8)
-def _pool(split: str, backgrounds: str | None, objects: str | None, photos: str = "base") -> SourcePool:
+def _pool(split: str, backgrounds: str | None, objects: str | None, photos: str) -> SourcePool:
     return source_pool(split, backgrounds, objects, photos)
 
 
