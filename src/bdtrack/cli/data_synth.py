@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objects", help="folder of your own target photos (PNG alpha is kept as the shape)")
     p.add_argument(
         "--photos",
-        choices=("base", "extended"),
+        choices=("base", "extended"),  # sources.PHOTO_SETS, spelled out so that parsing imports no OpenCV
         default="base",
         help="train photos (targets, distractors, ground patches): base (six package photos and the aerial "
         "image; the bundled model's first six stages) or extended (adds two scikit-image photos and eight "

@@ -308,9 +308,9 @@ def source_pool(
         raise SourceError(f"split {split!r} is not one of {', '.join(SPLITS)}")
     if photos not in PHOTO_SETS:
         raise SourceError(f"photo set {photos!r} is not one of {', '.join(PHOTO_SETS)}")
-    if photos == "extended" and (split != "train" or objects):
-        if split != "train":
-            raise SourceError(f"photo set 'extended' adds package train photos only; the {split} split's are fixed")
+    if photos == "extended" and split != "train":
+        raise SourceError(f"photo set 'extended' adds package train photos only; the {split} split's are fixed")
+    if photos == "extended" and objects:
         raise SourceError(f"photo set 'extended' adds package photos; --objects {str(objects)!r} replaces them")
     user = user_sources(backgrounds, objects)
     textures = tuple(s for s in user if s.kind == "texture") or tuple(s for s in PACKAGE_SOURCES if s.kind == "texture")

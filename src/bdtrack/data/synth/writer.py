@@ -101,6 +101,10 @@ class SynthSettings:
             key["photos"] = self.photos
         return key
 
+    def pool(self) -> SourcePool:
+        """The images these settings draw from (cached per process)."""
+        return _pool(self.split, self.backgrounds, self.objects, self.photos)
+
 
 def _seed(split: str, seed: int | None) -> int:
     """``seed``, or the split's default; an unknown split is left for :class:`SynthSettings` to refuse."""
@@ -150,7 +154,7 @@ def _sequence_meta(plan: ScenePlan, rendered: Rendered, flags: dict, values: dic
 
 
 def _generate(settings: SynthSettings, index: int, progress: Callable[[int], None] | None = None):
-    pool = _pool(settings.split, settings.backgrounds, settings.objects, settings.photos)
+    pool = settings.pool()
     rng = sequence_rng(settings.seed, settings.split, index)
     plan = sample_scene(rng, pool, sequence_name(settings.split, index), settings.size, settings.frames)
     rendered = render(plan, int(rng.integers(2**62)), progress=progress)
@@ -312,7 +316,7 @@ def write_benchmark(
         str(Path(objects).expanduser().resolve()) if objects else None,
         photos,
     )
-    check_sources(_pool(settings.split, settings.backgrounds, settings.objects, settings.photos))
+    check_sources(settings.pool())
     root = Path(out).expanduser()
     root.mkdir(parents=True, exist_ok=True)
     paths = Paths(root)
@@ -352,7 +356,7 @@ def write_benchmark(
         bar.close()
     seconds = time.perf_counter() - start
 
-    pool_ = _pool(settings.split, settings.backgrounds, settings.objects, settings.photos)
+    pool_ = settings.pool()
     meta = {
         "generator": "bdtrack.data.synth",
         "version": GENERATOR_VERSION,
