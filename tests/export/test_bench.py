@@ -10,6 +10,7 @@ from tests.conftest import tiny_model_config
 from bdtrack.cli.bench import _size
 from bdtrack.config import TrackConfig
 from bdtrack.export.bench import (
+    NO_BF16_UNITS,
     BenchConfig,
     MovingTargetClip,
     box_iou,
@@ -20,6 +21,7 @@ from bdtrack.export.bench import (
 )
 from bdtrack.models import build_model
 from bdtrack.tracking import Tracker
+from bdtrack.utils.env import cpu_flags
 
 
 def test_clip_is_deterministic_and_draws_the_target_where_its_box_says():
@@ -53,7 +55,8 @@ def test_spread_gates_make_exits_vary():
     assert len(after) >= 3 and len(after) > len(before), (before, after)
 
 
-def test_one_run_gives_one_table_with_every_row(tmp_path):
+def _tiny_bench(tmp_path, bf16_units):
+    """A whole bench run on a tiny network; small peak matmuls (emulated bf16 is slow on CPUs without units)."""
     net = build_model(tiny_model_config())
     cfg = BenchConfig(
         frames=4,
@@ -65,8 +68,15 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
         sweep=True,
         opencv=("KCF",),
         export_dir=str(tmp_path / "export"),
+        peak_size=128,
+        peak_repeats=2,
+        bf16_units=bf16_units,
     )
-    result = run_bench(net, cfg)
+    return run_bench(net, cfg)
+
+
+def test_one_run_gives_one_table_with_every_row(tmp_path):
+    result = _tiny_bench(tmp_path, bf16_units=True)
     names = [r["name"] for r in result["rows"]]
     assert names[:4] == ["torch fp32 dynamic", "torch fp32 full", "torch bf16 dynamic", "torch bf16 full"]
     assert "openvino bf16 fixed:2" in names and names[-1] == "KCF"
@@ -83,9 +93,22 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
     assert "AMX-bf16" in table and "n/a: no bf16 kernels" in table
 
 
+def test_a_cpu_without_bf16_units_skips_the_bf16_rows_with_the_reason(tmp_path):
+    result = _tiny_bench(tmp_path, bf16_units=False)
+    rows = {r["name"]: r for r in result["rows"]}
+    for name in ("torch bf16 dynamic", "torch bf16 full", "openvino bf16 dynamic", "openvino bf16 full"):
+        assert rows[name]["error"] == NO_BF16_UNITS and "track_ms" not in rows[name]
+    assert "no bf16 kernels" in rows["onnxruntime bf16 full"]["error"]
+    assert "openvino fp32 fixed:2" in rows and not any("bf16 fixed" in name for name in rows)
+    assert rows["openvino fp32 full"]["fps"] > 0
+    assert set(result["matmul_peak_tflops"]) == {"torch_fp32", "openvino_fp32"}
+    assert "n/a: skipped: this CPU has no bf16 matrix units" in format_table(result)
+
+
 def test_hardware_info_names_the_cpu():
     info = hardware_info()
     assert info["cpu_count"] >= 1 and isinstance(info["cpu_model"], str) and isinstance(info["amx_bf16"], bool)
+    assert info["bf16_units"] == (info["amx_bf16"] or info["avx512_bf16"] or "bf16" in cpu_flags())
 
 
 def test_size_option():

@@ -114,6 +114,12 @@ def test_openvino_runs_its_own_ir_and_bf16(net, ir_dir):
         assert got.exit_layer == 6
         np.testing.assert_allclose(got.score_map, want.score_map, atol=0.05)
         np.testing.assert_allclose(got.size_map, want.size_map, atol=0.05)
+    # What the CPU plugin made of bf16: bf16 where the CPU has bf16 units, f32 (with a warning) elsewhere.
+    import openvino as ov
+
+    native = "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    assert bf16.runtime.effective_precision == ("bf16" if native else "fp32")
+    assert fp32.runtime.effective_precision == "fp32"
 
 
 def test_onnxruntime_refuses_bf16_and_openvino_ir(net, tmp_path, ir_dir):

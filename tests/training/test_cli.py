@@ -110,8 +110,12 @@ def test_init_from_and_pretrained(config: Path, tmp_path: Path) -> None:
     )
 
 
-def test_bf16_autocast_step(config: Path, tmp_path: Path) -> None:
-    assert main(["train", str(config), "--out", str(tmp_path / "r"), "train.amp=bf16", "train.progress=true"]) == 0
+def test_bf16_autocast_step(config: Path, tmp_path: Path, monkeypatch, caplog) -> None:
+    # As on a CPU without bf16 units: the step still runs, with a warning that names the setting to use.
+    monkeypatch.setattr("bdtrack.training.runner.cpu_has_bf16_units", lambda: False)
+    with caplog.at_level("WARNING", logger="bdtrack.training.runner"):
+        assert main(["train", str(config), "--out", str(tmp_path / "r"), "train.amp=bf16", "train.progress=true"]) == 0
+    assert any("use train.amp=none on this CPU" in r.getMessage() for r in caplog.records)
     rec = [json.loads(line) for line in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()][-1]
     assert rec["type"] == "epoch" and rec["loss"] is not None and rec["loss"] > 0
     assert main(["train", str(config), "--out", str(tmp_path / "f"), "train.amp=fp16"]) == 1

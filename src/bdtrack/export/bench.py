@@ -7,6 +7,10 @@ difference is the work around the network (crop, channel order, window, map-back
 CSRT run the same clip in the same process. The machine's matmul peak (PyTorch and OpenVINO, fp32 and
 bf16) is measured in the same run, so that each row can say what share of it the network reaches.
 
+On a CPU without bf16 matrix units (AVX512-BF16 or AMX) the bf16 rows and peaks are skipped with that
+reason: PyTorch would emulate bf16 (one 2048³ bf16 matmul took 59 s on a 2-core AVX2 EPYC, against 0.10 s
+in fp32) and OpenVINO would run it as f32, the same as its fp32 rows.
+
 Timings on a shared machine move between runs; compare rows of one run, not numbers across runs.
 """
 
@@ -31,6 +35,7 @@ from bdtrack.config import TrackConfig
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.tracker import Tracker
+from bdtrack.utils.env import cpu_has_bf16_units
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +130,7 @@ def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -
 # ---------------------------------------------------------------------- the machine
 def hardware_info() -> dict[str, Any]:
     """CPU model, core count and matrix-unit flags (from /proc/cpuinfo and ``os``), plus versions."""
-    from bdtrack.utils.env import environment_info
+    from bdtrack.utils.env import cpu_flags, environment_info
 
     info: dict[str, Any] = {"machine": platform.machine(), "cpu_count": os.cpu_count()}
     try:
@@ -134,8 +139,7 @@ def hardware_info() -> dict[str, Any]:
     except OSError:
         text = ""
     model = re.search(r"^model name\s*:\s*(.+)$", text, re.M)
-    flags = re.search(r"^flags\s*:\s*(.+)$", text, re.M)
-    flag_set = set(flags.group(1).split()) if flags else set()
+    flag_set = cpu_flags()
     info["cpu_model"] = model.group(1).strip() if model else platform.processor()
     family = re.search(r"^cpu family\s*:\s*(\d+)$", text, re.M)
     number = re.search(r"^model\s*:\s*(\d+)$", text, re.M)
@@ -144,6 +148,7 @@ def hardware_info() -> dict[str, Any]:
     info["cores"] = len(set(re.findall(r"^core id\s*:\s*(\d+)$", text, re.M))) or os.cpu_count()
     info["amx_bf16"] = "amx_bf16" in flag_set
     info["avx512_bf16"] = "avx512_bf16" in flag_set
+    info["bf16_units"] = cpu_has_bf16_units()
     info["hypervisor"] = "hypervisor" in flag_set
     info.update(environment_info())
     for pkg in ("onnxruntime", "openvino"):
@@ -154,13 +159,14 @@ def hardware_info() -> dict[str, Any]:
     return info
 
 
-def matmul_peak(threads: int, n: int = 2048, repeats: int = 12) -> dict[str, float]:
-    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch fp32/bf16, OpenVINO fp32/bf16."""
+def matmul_peak(threads: int, n: int = 2048, repeats: int = 12, bf16: bool = True) -> dict[str, float]:
+    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch and OpenVINO, fp32 and (``bf16``) bf16."""
     out: dict[str, float] = {}
     prev = torch.get_num_threads()
     torch.set_num_threads(threads)
+    dtypes = (("torch_fp32", torch.float32), ("torch_bf16", torch.bfloat16))
     try:
-        for name, dtype in (("torch_fp32", torch.float32), ("torch_bf16", torch.bfloat16)):
+        for name, dtype in dtypes if bf16 else dtypes[:1]:
             a = torch.randn(n, n, dtype=dtype)
             b = torch.randn(n, n, dtype=dtype)
 
@@ -185,7 +191,7 @@ def matmul_peak(threads: int, n: int = 2048, repeats: int = 12) -> dict[str, flo
     model = ov.Model([ops.matmul(a, b, False, False)], [a])
     x = np.random.default_rng(1).standard_normal((n, n)).astype(np.float32)
     core = ov.Core()
-    for name, prec in (("openvino_fp32", "fp32"), ("openvino_bf16", "bf16")):
+    for name, prec in (("openvino_fp32", "fp32"), ("openvino_bf16", "bf16"))[: 2 if bf16 else 1]:
         req = core.compile_model(model, "CPU", compile_config(prec, threads)).create_infer_request()
         req.set_input_tensor(ov.Tensor(x))
         for _ in range(2):
@@ -314,6 +320,12 @@ def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
 
 
 # ---------------------------------------------------------------------- the whole run
+NO_BF16_UNITS = (
+    "skipped: this CPU has no bf16 matrix units (AVX512-BF16 or AMX), so PyTorch would emulate bf16 "
+    "and OpenVINO would run it as f32"
+)
+
+
 @dataclass
 class BenchConfig:
     frames: int = 300
@@ -328,6 +340,8 @@ class BenchConfig:
     export_dir: str | None = None
     peak_size: int = 2048
     peak_repeats: int = 12
+    # Whether to time bf16: None asks the CPU (cpu_has_bf16_units); False skips the bf16 rows and peaks.
+    bf16_units: bool | None = None
 
 
 def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
@@ -349,15 +363,16 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     net = net.eval()
     say = progress or (lambda msg: None)
     clip = MovingTargetClip(cfg.frames + cfg.warmup + 1, cfg.size)
+    bf16 = cpu_has_bf16_units() if cfg.bf16_units is None else cfg.bf16_units
     say("matmul peak")
-    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats)
+    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats, bf16)
     macs = {k: macs_at_depth(net, k)[0] for k in exit_depths(net)}
     if net.cfg.depth not in macs:
         macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
 
     plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in cfg.policies]
     if cfg.sweep and net.exit_gates is not None and "openvino" in cfg.backends:
-        prec = "bf16" if "bf16" in cfg.precisions else cfg.precisions[0]
+        prec = "bf16" if bf16 and "bf16" in cfg.precisions else "fp32"
         plan += [("openvino", prec, f"fixed:{k}") for k in exit_depths(net) if k != net.cfg.depth]
     rows: list[Row] = []
     for backend, precision, policy in plan:
@@ -365,6 +380,10 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         row = Row(name, backend, precision, policy)
         if backend == "onnxruntime" and precision != "fp32":
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
+            rows.append(row)
+            continue
+        if precision == "bf16" and not bf16:
+            row.error = NO_BF16_UNITS
             rows.append(row)
             continue
         say(name)
@@ -418,7 +437,8 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"hardware: {hw['cpu_model']} (family/model {hw.get('cpu_family_model', '?')}), {hw['cores']} cores, "
         f"{hw['cpu_count']} logical CPUs, "
-        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
+        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}, AVX512-bf16 {'yes' if hw['avx512_bf16'] else 'no'}"
+        f"{' (virtual machine)' if hw.get('hypervisor') else ''}; "
         f"threads {result['threads']}; torch {hw['torch']}, onnxruntime {hw.get('onnxruntime')}, "
         f"openvino {hw.get('openvino')}, opencv {hw['opencv']}",
         f"matmul peak ({result['matmul_peak_size']}³ matmul, best of several), TFLOP/s: "

@@ -7,12 +7,17 @@ runtimes provide the same two methods, so the tracker's crops, window and map-ba
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 import torch
 from torch import nn
+
+from bdtrack.utils.env import cpu_has_bf16_units
+
+log = logging.getLogger(__name__)
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -68,6 +73,11 @@ class TorchEngine:
         self.exit_policy = exit_policy
         self.precision = precision
         self._template: torch.Tensor | None = None
+        if precision == "bf16" and self.device.type == "cpu" and not cpu_has_bf16_units():
+            log.warning(
+                "precision bf16 on a CPU without bf16 matrix units (AVX512-BF16 or AMX): PyTorch emulates bf16 "
+                "here, far slower than fp32; use precision='fp32' on this CPU"
+            )
 
     def _tensor(self, image: np.ndarray) -> torch.Tensor:
         return self.normalize(torch.from_numpy(image).unsqueeze(0).to(self.device))

@@ -9,6 +9,7 @@ what the graphs compute in anyway.
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,8 @@ from bdtrack.export.openvino import PRECISIONS, compile_config
 from bdtrack.tracking.engines_export import DepthResult, Maps
 
 _WHAT = "the openvino backend"
+
+log = logging.getLogger(__name__)
 
 
 class OpenVinoGraphs:
@@ -48,6 +51,9 @@ class OpenVinoGraphs:
         self._requests: dict[str, Any] = {}
         self._gated_out: dict[str, bool] = {}
         self._template_tokens: Any = None
+        # What the CPU plugin compiled a bf16 request to (bf16, or fp32 where the CPU has no bf16 units); set on
+        # the first compile. None until then, and for fp32.
+        self.effective_precision: str | None = None if precision == "bf16" else "fp32"
 
     def request(self, name: str) -> Any:
         """The (compiled on first use) infer request of graph ``name`` (``name:maps``: only its maps)."""
@@ -65,12 +71,27 @@ class OpenVinoGraphs:
                 model = self._ov.Model(keep, model.get_parameters(), f"{graph}_maps")
             if self.precision == "bf16":
                 model = self._bf16_tokens(model)
-            req = self._core.compile_model(model, "CPU", self.config).create_infer_request()
+            compiled = self._core.compile_model(model, "CPU", self.config)
+            self._check_precision(compiled)
+            req = compiled.create_infer_request()
             if self._template_tokens is not None and self._has_input(req, "template_tokens"):
                 req.set_tensor("template_tokens", self._template_tokens)
             self._gated_out[name] = any("exit_score" in port.get_names() for port in req.model_outputs)
             self._requests[name] = req
         return req
+
+    def _check_precision(self, compiled: Any) -> None:
+        """Warns once when OpenVINO compiled a bf16 request as f32 (a CPU without bf16 units)."""
+        if self.effective_precision is not None:
+            return
+        hint = compiled.get_property("INFERENCE_PRECISION_HINT")
+        self.effective_precision = "bf16" if hint == self._ov.Type.bf16 else "fp32"
+        if self.effective_precision != "bf16":
+            log.warning(
+                "OpenVINO runs precision bf16 as %s on this CPU (no bf16 matrix units: AVX512-BF16 or AMX); "
+                "the results and speed are those of fp32",
+                hint,
+            )
 
     def compile(self, graphs: list[str]) -> None:
         """Compiles ``graphs`` now instead of on first use (for benchmarks and servers)."""

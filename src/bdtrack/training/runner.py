@@ -41,6 +41,7 @@ from bdtrack.training.config import RunConfig
 from bdtrack.training.hooks import CheckpointHook, MetricsHook, truncate_metrics
 from bdtrack.training.loop import BatchSource, HookBase, Trainer
 from bdtrack.training.optim import autocast_dtype, build_optimizer, build_scaler, build_scheduler
+from bdtrack.utils.env import cpu_has_bf16_units
 from bdtrack.utils.io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -216,6 +217,11 @@ def train_run(
     if tc.threads:
         torch.set_num_threads(tc.threads)
     autocast_dtype(tc.amp, info.device)  # fp16 without CUDA fails here, before anything is written
+    if tc.amp == "bf16" and info.device.type == "cpu" and not cpu_has_bf16_units():
+        log.warning(
+            "train.amp=bf16 on a CPU without bf16 matrix units (AVX512-BF16 or AMX): PyTorch emulates bf16 here, "
+            "far slower than fp32; use train.amp=none on this CPU"
+        )
     if tc.pretrained and tc.init_from:
         raise ConfigError("train.pretrained and train.init_from exclude each other: init_from has a trained backbone")
 
