@@ -10,9 +10,10 @@ from tests.conftest import tiny_model_config
 from bdtrack.cli.bench import _size
 from bdtrack.config import TrackConfig
 from bdtrack.export.bench import (
-    NO_BF16_UNITS,
+    NO_BF16,
     BenchConfig,
     MovingTargetClip,
+    bf16_support,
     box_iou,
     format_table,
     hardware_info,
@@ -21,7 +22,6 @@ from bdtrack.export.bench import (
 )
 from bdtrack.models import build_model
 from bdtrack.tracking import Tracker
-from bdtrack.utils.env import cpu_flags
 
 
 def test_clip_is_deterministic_and_draws_the_target_where_its_box_says():
@@ -55,7 +55,7 @@ def test_spread_gates_make_exits_vary():
     assert len(after) >= 3 and len(after) > len(before), (before, after)
 
 
-def _tiny_bench(tmp_path, bf16_units):
+def _tiny_bench(tmp_path, bf16):
     """A whole bench run on a tiny network; small peak matmuls (emulated bf16 is slow on CPUs without units)."""
     net = build_model(tiny_model_config())
     cfg = BenchConfig(
@@ -70,13 +70,13 @@ def _tiny_bench(tmp_path, bf16_units):
         export_dir=str(tmp_path / "export"),
         peak_size=128,
         peak_repeats=2,
-        bf16_units=bf16_units,
+        bf16=bf16,
     )
     return run_bench(net, cfg)
 
 
 def test_one_run_gives_one_table_with_every_row(tmp_path):
-    result = _tiny_bench(tmp_path, bf16_units=True)
+    result = _tiny_bench(tmp_path, bf16="yes")
     names = [r["name"] for r in result["rows"]]
     assert names[:4] == ["torch fp32 dynamic", "torch fp32 full", "torch bf16 dynamic", "torch bf16 full"]
     assert "openvino bf16 fixed:2" in names and names[-1] == "KCF"
@@ -93,22 +93,35 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
     assert "AMX-bf16" in table and "n/a: no bf16 kernels" in table
 
 
-def test_a_cpu_without_bf16_units_skips_the_bf16_rows_with_the_reason(tmp_path):
-    result = _tiny_bench(tmp_path, bf16_units=False)
+def test_a_runtime_without_bf16_has_its_bf16_rows_skipped_with_the_reason(tmp_path):
+    result = _tiny_bench(tmp_path, bf16="no")
     rows = {r["name"]: r for r in result["rows"]}
-    for name in ("torch bf16 dynamic", "torch bf16 full", "openvino bf16 dynamic", "openvino bf16 full"):
-        assert rows[name]["error"] == NO_BF16_UNITS and "track_ms" not in rows[name]
+    for backend in ("torch", "openvino"):
+        for policy in ("dynamic", "full"):
+            row = rows[f"{backend} bf16 {policy}"]
+            assert row["error"] == NO_BF16[backend] and "track_ms" not in row
     assert "no bf16 kernels" in rows["onnxruntime bf16 full"]["error"]
     assert "openvino fp32 fixed:2" in rows and not any("bf16 fixed" in name for name in rows)
-    assert rows["openvino fp32 full"]["fps"] > 0
+    assert rows["openvino fp32 full"]["fps"] > 0 and "compiled_as" not in rows["openvino fp32 full"]
     assert set(result["matmul_peak_tflops"]) == {"torch_fp32", "openvino_fp32"}
-    assert "n/a: skipped: this CPU has no bf16 matrix units" in format_table(result)
+    assert result["bf16_timed"] == {"torch": False, "openvino": False}
+    table = format_table(result)
+    assert "n/a: skipped: PyTorch has no fast bf16 kernels" in table and "--bf16 yes times it anyway" in table
+
+
+def test_bf16_modes():
+    assert bf16_support("yes") == {"torch": True, "openvino": True}
+    assert bf16_support("no") == {"torch": False, "openvino": False}
+    auto = bf16_support("auto")
+    assert set(auto) == {"torch", "openvino"} and all(isinstance(v, bool) for v in auto.values())
+    with pytest.raises(ValueError, match="bf16 'maybe' is not one of auto, yes, no"):
+        bf16_support("maybe")
 
 
 def test_hardware_info_names_the_cpu():
     info = hardware_info()
     assert info["cpu_count"] >= 1 and isinstance(info["cpu_model"], str) and isinstance(info["amx_bf16"], bool)
-    assert info["bf16_units"] == (info["amx_bf16"] or info["avx512_bf16"] or "bf16" in cpu_flags())
+    assert info["bf16"] == bf16_support("auto")
 
 
 def test_size_option():

@@ -11,6 +11,7 @@ from bdtrack.config import TrackConfig
 from bdtrack.export import MissingDependencyError
 from bdtrack.export.bench import box_iou
 from bdtrack.export.manifest import ExportError
+from bdtrack.export.openvino import cpu_bf16
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engine import TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
@@ -95,7 +96,7 @@ def test_every_speculation_outcome_gives_the_host_loop_answer(net, export_dir, b
     assert spec.stats["hits"] > 0 and spec.stats["early"] > 0 and spec.stats["late"] > 0
 
 
-def test_openvino_runs_its_own_ir_and_bf16(net, ir_dir):
+def test_openvino_runs_its_own_ir_and_bf16(net, ir_dir, caplog):
     assert (ir_dir / "depth_4.xml").is_file() and (ir_dir / "depth_4.bin").is_file()
     template, searches = _crops(net, 5)
     ref = TorchEngine(net)
@@ -103,8 +104,9 @@ def test_openvino_runs_its_own_ir_and_bf16(net, ir_dir):
     fp32 = build_export_engine(None, "openvino", "fp32", export_dir=ir_dir)
     bf16 = build_export_engine(None, "openvino", "bf16", "full", export_dir=ir_dir)
     ref_full = TorchEngine(net, exit_policy="full")
-    for engine in (fp32, bf16, ref_full):
-        engine.set_template(template)
+    with caplog.at_level("WARNING", logger="bdtrack.tracking.engines_openvino"):
+        for engine in (fp32, bf16, ref_full):
+            engine.set_template(template)
     for x in searches:
         want, got = ref.run(x), fp32.run(x)
         assert got.exit_layer == want.exit_layer
@@ -114,12 +116,10 @@ def test_openvino_runs_its_own_ir_and_bf16(net, ir_dir):
         assert got.exit_layer == 6
         np.testing.assert_allclose(got.score_map, want.score_map, atol=0.05)
         np.testing.assert_allclose(got.size_map, want.size_map, atol=0.05)
-    # What the CPU plugin made of bf16: bf16 where the CPU has bf16 units, f32 (with a warning) elsewhere.
-    import openvino as ov
-
-    native = "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-    assert bf16.runtime.effective_precision == ("bf16" if native else "fp32")
-    assert fp32.runtime.effective_precision == "fp32"
+    # What the CPU plugin made of bf16: bf16 where it has bf16, f32 elsewhere, with one warning.
+    assert bf16.runtime.effective_precision == ("bf16" if cpu_bf16() else "fp32")
+    warned = [r.getMessage() for r in caplog.records if "compiled precision bf16 as f32" in r.getMessage()]
+    assert len(warned) == (0 if cpu_bf16() else 1)
 
 
 def test_onnxruntime_refuses_bf16_and_openvino_ir(net, tmp_path, ir_dir):

@@ -138,11 +138,11 @@ def test_ostrack_map_back_differs_by_the_origin_rounding(tiny_cfg):
 
 
 @pytest.mark.parametrize("units", [False, True])
-def test_torch_bf16_warns_on_a_cpu_without_bf16_units(monkeypatch, caplog, units):
-    monkeypatch.setattr("bdtrack.tracking.engine.cpu_has_bf16_units", lambda: units)
+def test_torch_bf16_warns_on_a_cpu_without_bf16_kernels(monkeypatch, caplog, units):
+    monkeypatch.setattr("bdtrack.tracking.engine.torch_cpu_bf16", lambda: units)
     with caplog.at_level("WARNING", logger="bdtrack.tracking.engine"):
         Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), precision="bf16")
-    warned = [r.getMessage() for r in caplog.records if "bf16 matrix units" in r.getMessage()]
+    warned = [r.getMessage() for r in caplog.records if "no fast bf16 kernels" in r.getMessage()]
     assert len(warned) == (0 if units else 1)
     if warned:
         assert "use precision='fp32' on this CPU" in warned[0]

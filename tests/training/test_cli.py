@@ -111,8 +111,8 @@ def test_init_from_and_pretrained(config: Path, tmp_path: Path) -> None:
 
 
 def test_bf16_autocast_step(config: Path, tmp_path: Path, monkeypatch, caplog) -> None:
-    # As on a CPU without bf16 units: the step still runs, with a warning that names the setting to use.
-    monkeypatch.setattr("bdtrack.training.runner.cpu_has_bf16_units", lambda: False)
+    # As on a CPU without PyTorch bf16 kernels: the step still runs, with a warning naming the setting to use.
+    monkeypatch.setattr("bdtrack.training.runner.torch_cpu_bf16", lambda: False)
     with caplog.at_level("WARNING", logger="bdtrack.training.runner"):
         assert main(["train", str(config), "--out", str(tmp_path / "r"), "train.amp=bf16", "train.progress=true"]) == 0
     assert any("use train.amp=none on this CPU" in r.getMessage() for r in caplog.records)

@@ -57,6 +57,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="rescale the exit gates so that exits vary from frame to frame (for random weights; "
         "changes the network: speed only)",
     )
+    p.add_argument(
+        "--bf16",
+        choices=("auto", "yes", "no"),
+        default="auto",
+        help="time the bf16 rows: auto (default) where the runtime has bf16 on this CPU, yes always, no never",
+    )
     p.add_argument("--no-sweep", action="store_true", help="skip the openvino fixed:k row of every exit depth")
     p.add_argument("--no-opencv", action="store_true", help="skip KCF and CSRT")
     p.add_argument("--export-dir", help="export folder to use (default: the cache)")
@@ -102,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         sweep=not args.no_sweep,
         opencv=() if args.no_opencv else ("KCF", "CSRT"),
         export_dir=args.export_dir,
+        bf16=args.bf16,
     )
     result = run_bench(net, cfg, progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
     result["weights"] = weights

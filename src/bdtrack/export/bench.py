@@ -7,9 +7,10 @@ difference is the work around the network (crop, channel order, window, map-back
 CSRT run the same clip in the same process. The machine's matmul peak (PyTorch and OpenVINO, fp32 and
 bf16) is measured in the same run, so that each row can say what share of it the network reaches.
 
-On a CPU without bf16 matrix units (AVX512-BF16 or AMX) the bf16 rows and peaks are skipped with that
-reason: PyTorch would emulate bf16 (one 2048³ bf16 matmul took 59 s on a 2-core AVX2 EPYC, against 0.10 s
-in fp32) and OpenVINO would run it as f32, the same as its fp32 rows.
+A runtime with no bf16 on this CPU has its bf16 rows and peak skipped, with the reason (``bf16="auto"``
+asks each: PyTorch's oneDNN check, OpenVINO's CPU capabilities): PyTorch would emulate bf16 (one 2048³ bf16
+matmul took 59 s on a 2-core AVX2 EPYC, against 0.10 s in fp32) and OpenVINO would compile it as f32, the
+same as its fp32 rows.
 
 Timings on a shared machine move between runs; compare rows of one run, not numbers across runs.
 """
@@ -35,7 +36,7 @@ from bdtrack.config import TrackConfig
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.tracker import Tracker
-from bdtrack.utils.env import cpu_has_bf16_units
+from bdtrack.utils.env import torch_cpu_bf16
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +131,7 @@ def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -
 # ---------------------------------------------------------------------- the machine
 def hardware_info() -> dict[str, Any]:
     """CPU model, core count and matrix-unit flags (from /proc/cpuinfo and ``os``), plus versions."""
-    from bdtrack.utils.env import cpu_flags, environment_info
+    from bdtrack.utils.env import environment_info
 
     info: dict[str, Any] = {"machine": platform.machine(), "cpu_count": os.cpu_count()}
     try:
@@ -139,7 +140,8 @@ def hardware_info() -> dict[str, Any]:
     except OSError:
         text = ""
     model = re.search(r"^model name\s*:\s*(.+)$", text, re.M)
-    flag_set = cpu_flags()
+    flags = re.search(r"^flags\s*:\s*(.+)$", text, re.M)
+    flag_set = set(flags.group(1).split()) if flags else set()
     info["cpu_model"] = model.group(1).strip() if model else platform.processor()
     family = re.search(r"^cpu family\s*:\s*(\d+)$", text, re.M)
     number = re.search(r"^model\s*:\s*(\d+)$", text, re.M)
@@ -148,7 +150,6 @@ def hardware_info() -> dict[str, Any]:
     info["cores"] = len(set(re.findall(r"^core id\s*:\s*(\d+)$", text, re.M))) or os.cpu_count()
     info["amx_bf16"] = "amx_bf16" in flag_set
     info["avx512_bf16"] = "avx512_bf16" in flag_set
-    info["bf16_units"] = cpu_has_bf16_units()
     info["hypervisor"] = "hypervisor" in flag_set
     info.update(environment_info())
     for pkg in ("onnxruntime", "openvino"):
@@ -156,27 +157,44 @@ def hardware_info() -> dict[str, Any]:
             info[pkg] = __import__(pkg).__version__
         except ImportError:
             info[pkg] = None
+    info["bf16"] = bf16_support("auto")
     return info
 
 
-def matmul_peak(threads: int, n: int = 2048, repeats: int = 12, bf16: bool = True) -> dict[str, float]:
-    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch and OpenVINO, fp32 and (``bf16``) bf16."""
+def bf16_support(mode: str = "auto") -> dict[str, bool]:
+    """Which runtimes time bf16: ``auto`` asks each (PyTorch's oneDNN check, OpenVINO's CPU capabilities)."""
+    if mode not in ("auto", "yes", "no"):
+        raise ValueError(f"bf16 {mode!r} is not one of auto, yes, no")
+    if mode != "auto":
+        return {"torch": mode == "yes", "openvino": mode == "yes"}
+    from bdtrack.export import MissingDependencyError
+    from bdtrack.export.openvino import cpu_bf16
+
+    try:
+        openvino = cpu_bf16()
+    except MissingDependencyError:
+        openvino = False
+    return {"torch": torch_cpu_bf16(), "openvino": openvino}
+
+
+def matmul_peak(
+    threads: int, n: int = 2048, repeats: int = 12, bf16: tuple[str, ...] = ("torch", "openvino")
+) -> dict[str, float]:
+    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch and OpenVINO in fp32, and in bf16 for ``bf16``."""
     out: dict[str, float] = {}
     prev = torch.get_num_threads()
     torch.set_num_threads(threads)
-    dtypes = (("torch_fp32", torch.float32), ("torch_bf16", torch.bfloat16))
     try:
-        for name, dtype in dtypes if bf16 else dtypes[:1]:
+        for name, dtype in (("torch_fp32", torch.float32), ("torch_bf16", torch.bfloat16)):
+            if dtype == torch.bfloat16 and "torch" not in bf16:
+                continue
             a = torch.randn(n, n, dtype=dtype)
             b = torch.randn(n, n, dtype=dtype)
 
             def product(a: torch.Tensor = a, b: torch.Tensor = b) -> torch.Tensor:
                 return a @ b
 
-            for _ in range(2):
-                product()
-            best = min(_time(product) for _ in range(repeats))
-            out[name] = 2 * n**3 / best / 1e12
+            out[name] = 2 * n**3 / _best_time(product, repeats) / 1e12
     finally:
         torch.set_num_threads(prev)
     try:
@@ -191,13 +209,12 @@ def matmul_peak(threads: int, n: int = 2048, repeats: int = 12, bf16: bool = Tru
     model = ov.Model([ops.matmul(a, b, False, False)], [a])
     x = np.random.default_rng(1).standard_normal((n, n)).astype(np.float32)
     core = ov.Core()
-    for name, prec in (("openvino_fp32", "fp32"), ("openvino_bf16", "bf16"))[: 2 if bf16 else 1]:
+    for name, prec in (("openvino_fp32", "fp32"), ("openvino_bf16", "bf16")):
+        if prec == "bf16" and "openvino" not in bf16:
+            continue
         req = core.compile_model(model, "CPU", compile_config(prec, threads)).create_infer_request()
         req.set_input_tensor(ov.Tensor(x))
-        for _ in range(2):
-            req.infer()
-        best = min(_time(req.infer) for _ in range(repeats))
-        out[name] = 2 * n**3 / best / 1e12
+        out[name] = 2 * n**3 / _best_time(req.infer, repeats) / 1e12
     return out
 
 
@@ -205,6 +222,21 @@ def _time(fn: Callable[[], object]) -> float:
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0
+
+
+def _best_time(fn: Callable[[], object], repeats: int, budget_s: float = 2.0) -> float:
+    """The fastest of ``repeats`` timed calls after a warm-up call; fewer once ``budget_s`` is spent.
+
+    Only slow products reach the budget: emulated bf16 takes about a minute per 2048³ call on AVX2.
+    """
+    spent = _time(fn)
+    best = float("inf")
+    for _ in range(repeats):
+        t = _time(fn)
+        best, spent = min(best, t), spent + t
+        if spent > budget_s:
+            break
+    return best
 
 
 # ---------------------------------------------------------------------- timing trackers
@@ -320,10 +352,12 @@ def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
 
 
 # ---------------------------------------------------------------------- the whole run
-NO_BF16_UNITS = (
-    "skipped: this CPU has no bf16 matrix units (AVX512-BF16 or AMX), so PyTorch would emulate bf16 "
-    "and OpenVINO would run it as f32"
-)
+NO_BF16 = {
+    "torch": "skipped: PyTorch has no fast bf16 kernels for this CPU (oneDNN needs AVX-512, AVX2-VNNI-2 or AMX) "
+    "and would emulate bf16; --bf16 yes times it anyway",
+    "openvino": "skipped: OpenVINO compiles bf16 as f32 on this CPU (no BF16 among its CPU capabilities), the same "
+    "as its fp32 rows; --bf16 yes times it anyway",
+}
 
 
 @dataclass
@@ -340,8 +374,8 @@ class BenchConfig:
     export_dir: str | None = None
     peak_size: int = 2048
     peak_repeats: int = 12
-    # Whether to time bf16: None asks the CPU (cpu_has_bf16_units); False skips the bf16 rows and peaks.
-    bf16_units: bool | None = None
+    # Whether to time bf16 (rows and peaks): auto asks each runtime (bf16_support), yes always, no never.
+    bf16: str = "auto"
 
 
 def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
@@ -363,16 +397,17 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     net = net.eval()
     say = progress or (lambda msg: None)
     clip = MovingTargetClip(cfg.frames + cfg.warmup + 1, cfg.size)
-    bf16 = cpu_has_bf16_units() if cfg.bf16_units is None else cfg.bf16_units
+    bf16 = bf16_support(cfg.bf16)
     say("matmul peak")
-    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats, bf16)
+    bf16_peaks = tuple(k for k, ok in bf16.items() if ok and k in cfg.backends and "bf16" in cfg.precisions)
+    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats, bf16_peaks)
     macs = {k: macs_at_depth(net, k)[0] for k in exit_depths(net)}
     if net.cfg.depth not in macs:
         macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
 
     plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in cfg.policies]
     if cfg.sweep and net.exit_gates is not None and "openvino" in cfg.backends:
-        prec = "bf16" if bf16 and "bf16" in cfg.precisions else "fp32"
+        prec = "bf16" if bf16["openvino"] and "bf16" in cfg.precisions else "fp32"
         plan += [("openvino", prec, f"fixed:{k}") for k in exit_depths(net) if k != net.cfg.depth]
     rows: list[Row] = []
     for backend, precision, policy in plan:
@@ -382,8 +417,8 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
             rows.append(row)
             continue
-        if precision == "bf16" and not bf16:
-            row.error = NO_BF16_UNITS
+        if precision == "bf16" and not bf16[backend]:
+            row.error = NO_BF16[backend]
             rows.append(row)
             continue
         say(name)
@@ -396,6 +431,9 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         timed = TimedEngine(engine)
         tracker = Tracker(timed, TrackConfig(exit_policy=policy), net.cfg.template_size, net.cfg.search_size)
         time_tracker(tracker, timed, clip, cfg.warmup, row)
+        compiled = getattr(getattr(engine, "runtime", None), "effective_precision", None)
+        if compiled and compiled != precision:  # OpenVINO with --bf16 yes where it has no bf16
+            row.extra["compiled_as"] = compiled
         if hasattr(engine, "stats"):
             st = engine.stats
             row.extra["requests_per_frame"] = st["requests"] / max(st["frames"], 1)
@@ -426,6 +464,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         "gmacs_by_depth": {str(k): v / 1e9 for k, v in sorted(macs.items())},
         "matmul_peak_tflops": peak,
         "matmul_peak_size": cfg.peak_size,
+        "bf16_timed": bf16,
         "rows": [r.summary() for r in rows],
     }
 
@@ -437,8 +476,9 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"hardware: {hw['cpu_model']} (family/model {hw.get('cpu_family_model', '?')}), {hw['cores']} cores, "
         f"{hw['cpu_count']} logical CPUs, "
-        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}, AVX512-bf16 {'yes' if hw['avx512_bf16'] else 'no'}"
-        f"{' (virtual machine)' if hw.get('hypervisor') else ''}; "
+        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
+        f"bf16 in PyTorch {'yes' if hw['bf16']['torch'] else 'no'}, in OpenVINO "
+        f"{'yes' if hw['bf16']['openvino'] else 'no'}; "
         f"threads {result['threads']}; torch {hw['torch']}, onnxruntime {hw.get('onnxruntime')}, "
         f"openvino {hw.get('openvino')}, opencv {hw['opencv']}",
         f"matmul peak ({result['matmul_peak_size']}³ matmul, best of several), TFLOP/s: "
@@ -472,8 +512,9 @@ def format_table(result: dict[str, Any]) -> str:
             if "iou_vs_torch_fp32" in r
             else "-"
         )
+        name = f"{r['name']} (compiled as {r['compiled_as']})" if "compiled_as" in r else r["name"]
         lines.append(
-            f"| {r['name']} | {net} | {ms(r['track_ms'])} | {r['fps']:.1f} | {around} | {exit_mean} | "
+            f"| {name} | {net} | {ms(r['track_ms'])} | {r['fps']:.1f} | {around} | {exit_mean} | "
             f"{hist} | {share} | {agree} |"
         )
     return "\n".join(lines)

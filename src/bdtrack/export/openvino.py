@@ -30,7 +30,7 @@ def compile_config(precision: str = "fp32", threads: int | None = None) -> dict[
 
     Args:
         precision: ``fp32`` or ``bf16`` (bf16 runs matmuls and convolutions on AMX/AVX512-bf16 where the
-            CPU has them; OpenVINO falls back to fp32 where it has not).
+            CPU has them; OpenVINO falls back to fp32 where it has not: :func:`cpu_bf16`).
         threads: Inference threads; None: OpenVINO's default (all cores).
     """
     if precision not in PRECISIONS:
@@ -43,6 +43,15 @@ def compile_config(precision: str = "fp32", threads: int | None = None) -> dict[
     if threads:
         conf["INFERENCE_NUM_THREADS"] = int(threads)
     return conf
+
+
+def cpu_bf16(core: Any = None) -> bool:
+    """Whether OpenVINO's CPU plugin computes in bf16 here (``BF16`` among its optimisation capabilities).
+
+    Where it does not (x86 CPUs without AVX-512 or AMX, and Arm) it compiles a bf16 request as f32.
+    """
+    ov = require("openvino", "OpenVINO")
+    return "BF16" in (core or ov.Core()).get_property("CPU", "OPTIMIZATION_CAPABILITIES")
 
 
 def export_openvino(net: BDTrackNet, out_dir: str | Path, opset: int = OPSET) -> Manifest:

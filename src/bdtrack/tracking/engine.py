@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from bdtrack.utils.env import cpu_has_bf16_units
+from bdtrack.utils.env import torch_cpu_bf16
 
 log = logging.getLogger(__name__)
 
@@ -73,10 +73,10 @@ class TorchEngine:
         self.exit_policy = exit_policy
         self.precision = precision
         self._template: torch.Tensor | None = None
-        if precision == "bf16" and self.device.type == "cpu" and not cpu_has_bf16_units():
+        if precision == "bf16" and self.device.type == "cpu" and not torch_cpu_bf16():
             log.warning(
-                "precision bf16 on a CPU without bf16 matrix units (AVX512-BF16 or AMX): PyTorch emulates bf16 "
-                "here, far slower than fp32; use precision='fp32' on this CPU"
+                "precision bf16: PyTorch has no fast bf16 kernels for this CPU (oneDNN needs AVX-512, AVX2-VNNI-2 "
+                "or AMX) and emulates bf16, far slower than fp32; use precision='fp32' on this CPU"
             )
 
     def _tensor(self, image: np.ndarray) -> torch.Tensor:

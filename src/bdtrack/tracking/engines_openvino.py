@@ -51,8 +51,8 @@ class OpenVinoGraphs:
         self._requests: dict[str, Any] = {}
         self._gated_out: dict[str, bool] = {}
         self._template_tokens: Any = None
-        # What the CPU plugin compiled a bf16 request to (bf16, or fp32 where the CPU has no bf16 units); set on
-        # the first compile. None until then, and for fp32.
+        # What the CPU plugin compiled a bf16 request to (bf16, or fp32 where it has no bf16: cpu_bf16()); None
+        # until the first compile. fp32 for fp32.
         self.effective_precision: str | None = None if precision == "bf16" else "fp32"
 
     def request(self, name: str) -> Any:
@@ -81,16 +81,17 @@ class OpenVinoGraphs:
         return req
 
     def _check_precision(self, compiled: Any) -> None:
-        """Warns once when OpenVINO compiled a bf16 request as f32 (a CPU without bf16 units)."""
+        """Records what a bf16 request was compiled to, and warns once when it is not bf16."""
         if self.effective_precision is not None:
             return
-        hint = compiled.get_property("INFERENCE_PRECISION_HINT")
-        self.effective_precision = "bf16" if hint == self._ov.Type.bf16 else "fp32"
+        hint = compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()  # "bf16", "f32", ...
+        self.effective_precision = {"f32": "fp32", "f16": "fp16"}.get(hint, hint)
         if self.effective_precision != "bf16":
             log.warning(
-                "OpenVINO runs precision bf16 as %s on this CPU (no bf16 matrix units: AVX512-BF16 or AMX); "
-                "the results and speed are those of fp32",
+                "OpenVINO compiled precision bf16 as %s on this CPU (no BF16 among its CPU capabilities): the "
+                "results and speed are those of %s",
                 hint,
+                self.effective_precision,
             )
 
     def compile(self, graphs: list[str]) -> None:

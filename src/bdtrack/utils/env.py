@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import platform
-import re
 import sys
 from typing import Any
 
@@ -34,24 +33,19 @@ def environment_info() -> dict[str, Any]:
     return info
 
 
-def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> set[str]:
-    """The CPU's feature flags from ``cpuinfo`` (``flags`` on x86, ``Features`` on Arm); empty elsewhere."""
-    try:
-        with open(cpuinfo) as f:
-            text = f.read()
-    except OSError:
-        return set()
-    found = re.search(r"^(?:flags|Features)\s*:\s*(.+)$", text, re.M)
-    return set(found.group(1).split()) if found else set()
+def torch_cpu_bf16() -> bool:
+    """Whether PyTorch has fast bf16 kernels on this CPU (oneDNN's, on AVX-512, AVX2-VNNI-2 or AMX).
 
-
-def cpu_has_bf16_units(flags: set[str] | None = None) -> bool:
-    """Whether the CPU multiplies bf16 in hardware: AVX512-BF16 or AMX-BF16 on x86, BF16 on Arm.
-
-    Without them PyTorch emulates bf16 matrix products, hundreds of times slower than fp32 (docs/deployment.md),
-    and OpenVINO runs a bf16 request as f32.
+    Without them bf16 matrix products take a reference path: one 2048³ matmul took 59 s against 0.10 s in
+    fp32 on a 2-core AVX2 EPYC (docs/deployment.md). Asks PyTorch's own check (a private op); True when it
+    cannot tell.
     """
-    return bool((cpu_flags() if flags is None else flags) & {"avx512_bf16", "amx_bf16", "bf16"})
+    import torch
+
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return True
 
 
 def resolve_device(device: str | None) -> torch.device:  # noqa: F821
