@@ -36,7 +36,7 @@ from bdtrack.config import TrackConfig
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.tracker import Tracker
-from bdtrack.utils.env import torch_cpu_bf16
+from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
 log = logging.getLogger(__name__)
 
@@ -353,8 +353,7 @@ def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
 
 # ---------------------------------------------------------------------- the whole run
 NO_BF16 = {
-    "torch": "skipped: PyTorch has no fast bf16 kernels for this CPU (oneDNN needs AVX-512, AVX2-VNNI-2 or AMX) "
-    "and would emulate bf16; --bf16 yes times it anyway",
+    "torch": f"skipped: {TORCH_NO_BF16}; --bf16 yes times it anyway",
     "openvino": "skipped: OpenVINO compiles bf16 as f32 on this CPU (no BF16 among its CPU capabilities), the same "
     "as its fp32 rows; --bf16 yes times it anyway",
 }

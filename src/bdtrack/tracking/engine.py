@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from bdtrack.utils.env import torch_cpu_bf16
+from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
 log = logging.getLogger(__name__)
 
@@ -74,10 +74,7 @@ class TorchEngine:
         self.precision = precision
         self._template: torch.Tensor | None = None
         if precision == "bf16" and self.device.type == "cpu" and not torch_cpu_bf16():
-            log.warning(
-                "precision bf16: PyTorch has no fast bf16 kernels for this CPU (oneDNN needs AVX-512, AVX2-VNNI-2 "
-                "or AMX) and emulates bf16, far slower than fp32; use precision='fp32' on this CPU"
-            )
+            log.warning("precision bf16: %s; use precision='fp32' on this CPU", TORCH_NO_BF16)
 
     def _tensor(self, image: np.ndarray) -> torch.Tensor:
         return self.normalize(torch.from_numpy(image).unsqueeze(0).to(self.device))

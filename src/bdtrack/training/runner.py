@@ -41,7 +41,7 @@ from bdtrack.training.config import RunConfig
 from bdtrack.training.hooks import CheckpointHook, MetricsHook, truncate_metrics
 from bdtrack.training.loop import BatchSource, HookBase, Trainer
 from bdtrack.training.optim import autocast_dtype, build_optimizer, build_scaler, build_scheduler
-from bdtrack.utils.env import torch_cpu_bf16
+from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 from bdtrack.utils.io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -218,10 +218,7 @@ def train_run(
         torch.set_num_threads(tc.threads)
     autocast_dtype(tc.amp, info.device)  # fp16 without CUDA fails here, before anything is written
     if tc.amp == "bf16" and info.device.type == "cpu" and info.is_main and not torch_cpu_bf16():
-        log.warning(
-            "train.amp=bf16: PyTorch has no fast bf16 kernels for this CPU (oneDNN needs AVX-512, AVX2-VNNI-2 or "
-            "AMX) and emulates bf16, far slower than fp32; use train.amp=none on this CPU"
-        )
+        log.warning("train.amp=bf16: %s; use train.amp=none on this CPU", TORCH_NO_BF16)
     if tc.pretrained and tc.init_from:
         raise ConfigError("train.pretrained and train.init_from exclude each other: init_from has a trained backbone")
 

@@ -33,6 +33,13 @@ def environment_info() -> dict[str, Any]:
     return info
 
 
+# Why bf16 is slow in PyTorch where torch_cpu_bf16() is False; the warnings and the bench's skip reason say it.
+TORCH_NO_BF16 = (
+    "PyTorch has no fast bf16 kernels for this CPU (oneDNN needs AVX-512, AVX2-VNNI-2 or AMX) and emulates bf16, "
+    "far slower than fp32"
+)
+
+
 def torch_cpu_bf16() -> bool:
     """Whether PyTorch has fast bf16 kernels on this CPU (oneDNN's, on AVX-512, AVX2-VNNI-2 or AMX).
 
