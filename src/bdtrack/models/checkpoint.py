@@ -48,6 +48,7 @@ _ARCH_FIELDS = (
     "deem",
     "n_enf",
     "head_channels",
+    "stem",
 )
 
 

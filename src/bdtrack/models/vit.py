@@ -126,7 +126,12 @@ class ViTBackbone(nn.Module):
         super().__init__()
         d = cfg.embed_dim
         self.cfg = cfg
-        self.patch_embed = PatchEmbed(cfg.patch_size, 3, d)
+        if cfg.stem == "efficientnet_lite0":
+            from bdtrack.models.efficientnet import LitePatchEmbed
+
+            self.patch_embed: nn.Module = LitePatchEmbed(cfg.patch_size, d, cfg.stem_frozen)
+        else:
+            self.patch_embed = PatchEmbed(cfg.patch_size, 3, d)
         self.pos_embed_z = nn.Parameter(torch.zeros(1, cfg.num_template_tokens, d))
         self.pos_embed_x = nn.Parameter(torch.zeros(1, cfg.num_search_tokens, d))
         rates = torch.linspace(0, cfg.drop_path, cfg.depth).tolist()
@@ -136,6 +141,9 @@ class ViTBackbone(nn.Module):
         )
         self.norm = nn.LayerNorm(d, eps=cfg.ln_eps)
         self.apply(_init_vit_weights)
+        if cfg.stem == "efficientnet_lite0":
+            # The ViT init above touched the CNN's convolutions: put its ImageNet weights back.
+            self.patch_embed.cnn.load_lite0()
 
     def embed(self, template: torch.Tensor, search: torch.Tensor) -> torch.Tensor:
         """Tokens t⁰ = [E(Z) + pos_z ; E(X) + pos_x], shape (B, K_z + K_x, d)."""
