@@ -64,6 +64,8 @@ class TrackerSpec:
     def label(self) -> str:
         if self.kind == "opencv":
             return f"opencv-{self.name}"
+        if self.kind == "correlation":
+            return "correlation-lite0"
         return "bdtrack" if not self.weights else f"bdtrack-{Path(self.weights).stem}"
 
 
@@ -73,10 +75,14 @@ def parse_tracker(text: str) -> tuple[str, str]:
 
     if text == "bdtrack":
         return "bdtrack", ""
+    if text == "correlation":
+        return "correlation", ""
     kind, _, name = text.partition(":")
     if kind == "opencv" and name.lower() in PEER_NAMES:
         return "opencv", name.lower()
-    raise ValueError(f"--tracker {text!r} is not bdtrack or opencv:NAME with NAME one of {', '.join(PEER_NAMES)}")
+    raise ValueError(
+        f"--tracker {text!r} is not bdtrack, correlation or opencv:NAME with NAME one of {', '.join(PEER_NAMES)}"
+    )
 
 
 def from_weights_options() -> set[str]:
@@ -92,8 +98,12 @@ def build_tracker(spec: TrackerSpec):
         from bdtrack.evaluation.peers import OpenCVTracker
 
         return OpenCVTracker(spec.name)
+    if spec.kind == "correlation":
+        from bdtrack.tracking.correlation import CorrelationTracker
+
+        return CorrelationTracker(device=spec.device if spec.device != "auto" else "cpu")
     if spec.kind != "bdtrack":
-        raise ValueError(f"tracker kind {spec.kind!r} is not bdtrack or opencv")
+        raise ValueError(f"tracker kind {spec.kind!r} is not bdtrack, correlation or opencv")
     from bdtrack.config import TrackConfig, apply_overrides
     from bdtrack.tracking import Tracker
 

@@ -1,0 +1,116 @@
+"""A tracker with no tracking training: ImageNet CNN features and cross-correlation.
+
+It shows, in every table, what training for tracking adds to features that were only trained to
+classify ImageNet. Frame 1: a crop of side ``search_factor·sqrt(w·h)`` around the target, resized to
+``crop_size``, through EfficientNet-Lite0 to stride 8 (:mod:`bdtrack.models.efficientnet`); the feature
+cells that cover the target's centre (the target's extent in cells, at least one) are the kernel.
+Every later frame: the same crop around the previous box, its features cross-correlated with the kernel
+(cosine similarity of each window with the kernel), multiplied by a Hann window over the response, and
+the argmax moves the box. The box size never changes: this baseline locates, it does not measure.
+
+The frame's score is the cosine similarity at the peak, clamped to [0, 1].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
+from bdtrack.tracking.crops import clip_box, crop_window, warp_crop
+from bdtrack.tracking.frames import check_box, to_rgb
+from bdtrack.tracking.tracker import TrackResult
+
+
+class CorrelationTracker:
+    """Cross-correlation of ImageNet EfficientNet-Lite0 features (stride 8), fixed box size.
+
+    Args:
+        search_factor: Crop side over sqrt(w·h) (4, as the trackers' search region).
+        crop_size: Side the crop is resized to (256 → a 32×32 feature map).
+        hann: Multiply the response by a Hann window.
+        color: Channel order of the frames: ``bgr`` (OpenCV) or ``rgb``.
+        device: Torch device.
+    """
+
+    def __init__(
+        self,
+        search_factor: float = 4.0,
+        crop_size: int = 256,
+        hann: bool = True,
+        color: str = "bgr",
+        device: str | torch.device = "cpu",
+    ) -> None:
+        if not search_factor > 0 or crop_size % 8:
+            raise ValueError(f"search_factor={search_factor} must be > 0 and crop_size={crop_size} a multiple of 8")
+        self.search_factor = search_factor
+        self.crop_size = crop_size
+        self.hann = hann
+        self.color = color
+        self.device = torch.device(device)
+        self.features = EfficientNetLiteFeatures(stride=8).eval().to(self.device)
+        self.features.load_lite0()
+        self.features.requires_grad_(False)
+        self._mean = torch.tensor(LITE_MEAN, device=self.device).view(1, 3, 1, 1)
+        self._std = torch.tensor(LITE_STD, device=self.device).view(1, 3, 1, 1)
+        self._kernel: torch.Tensor | None = None
+        self._offset = (0.0, 0.0)
+        self._box: np.ndarray | None = None
+
+    def _feature_map(self, image: np.ndarray, box: np.ndarray) -> tuple[torch.Tensor, float, float, float]:
+        """Features of the crop around ``box`` and the crop's (x0, y0, image px per crop px)."""
+        win = crop_window(box, self.search_factor, self.crop_size, mode="exact")
+        crop = warp_crop(image, win)
+        x = torch.from_numpy(crop).to(self.device).permute(2, 0, 1)[None].float() / 255.0
+        with torch.no_grad():
+            f = self.features((x - self._mean) / self._std)
+        return f, win.x0, win.y0, win.side / self.crop_size
+
+    def initialize(self, frame: np.ndarray, box: object) -> None:
+        """Starts a track on ``frame`` (uint8) with ``box`` = (x, y, w, h)."""
+        image = to_rgb(frame, self.color, "init frame")
+        init = check_box(box, image.shape[:2], "init box")
+        f, _, _, px = self._feature_map(image, init)
+        n = f.shape[-1]
+        cells = 8.0 * px  # image pixels per feature cell
+        kw = max(1, min(n, round(init[2] / cells)))
+        kh = max(1, min(n, round(init[3] / cells)))
+        top, left = (n - kh) // 2, (n - kw) // 2
+        kernel = f[:, :, top : top + kh, left : left + kw]
+        self._kernel = kernel / kernel.norm().clamp_min(1e-6)
+        # Where the target's centre lies from the kernel's centre, in cells (−½ for an odd kernel side).
+        self._offset = (n / 2.0 - (top + kh / 2.0), n / 2.0 - (left + kw / 2.0))
+        self._box = init.copy()
+
+    def track(self, frame: np.ndarray) -> TrackResult:
+        """The box in the next frame (same size as the init box)."""
+        if self._kernel is None or self._box is None:
+            raise RuntimeError("CorrelationTracker.track() called before initialize()")
+        image = to_rgb(frame, self.color, "frame")
+        f, x0, y0, px = self._feature_map(image, self._box)
+        kh, kw = self._kernel.shape[-2:]
+        # Cosine similarity: correlation over the window norms of the search features.
+        num = F.conv2d(f, self._kernel, padding=(kh // 2, kw // 2))
+        energy = F.conv2d(f.pow(2).sum(1, keepdim=True), f.new_ones(1, 1, kh, kw), padding=(kh // 2, kw // 2))
+        response = (num / energy.clamp_min(1e-12).sqrt())[0, 0]
+        rh, rw = response.shape
+        windowed = response
+        if self.hann:
+            wy = torch.hann_window(rh + 2, periodic=False, device=f.device)[1:-1]
+            wx = torch.hann_window(rw + 2, periodic=False, device=f.device)[1:-1]
+            windowed = response * torch.outer(wy, wx)
+        idx = int(windowed.argmax())
+        iy, ix = divmod(idx, rw)
+        # The window centred on output cell (iy, ix) covers input cells iy − kh//2 … (padding kh//2).
+        cy_cells = iy - kh // 2 + kh / 2.0 + self._offset[0]
+        cx_cells = ix - kw // 2 + kw / 2.0 + self._offset[1]
+        cx = x0 + cx_cells * 8.0 * px
+        cy = y0 + cy_cells * 8.0 * px
+        w, h = float(self._box[2]), float(self._box[3])
+        box = clip_box(np.array([cx - w / 2, cy - h / 2, w, h]), image.shape[:2], margin=min(w, h, 10.0))
+        self._box = box
+        score = float(response[iy, ix])
+        return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, score)) if math.isfinite(score) else 0.0, 0)

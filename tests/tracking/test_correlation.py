@@ -1,0 +1,50 @@
+"""The training-free correlation baseline on a real photo moved by known shifts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bdtrack.evaluation.runner import TrackerSpec, build_tracker, parse_tracker
+from bdtrack.tracking.correlation import CorrelationTracker
+
+skimage_data = pytest.importorskip("skimage.data")
+cv2 = pytest.importorskip("cv2")
+
+
+def _shifted(image: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    m = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])
+    return cv2.warpAffine(image, m, (image.shape[1], image.shape[0]), borderMode=cv2.BORDER_REFLECT)
+
+
+def test_follows_a_real_photo_moved_by_known_shifts():
+    photo = cv2.cvtColor(skimage_data.astronaut(), cv2.COLOR_RGB2BGR)
+    box = np.array([170.0, 70.0, 70.0, 80.0])  # the astronaut's head
+    tracker = CorrelationTracker()
+    tracker.initialize(photo, box)
+    rng = np.random.default_rng(0)
+    dx = dy = 0.0
+    errors = []
+    for _ in range(12):
+        dx += float(rng.uniform(-9, 9))
+        dy += float(rng.uniform(-9, 9))
+        result = tracker.track(_shifted(photo, dx, dy))
+        x, y, w, h = result.box
+        assert (w, h) == pytest.approx((70.0, 80.0))  # the baseline never changes the box size
+        errors.append(np.hypot(x - (box[0] + dx), y - (box[1] + dy)))
+        assert 0.0 <= result.score <= 1.0
+    # One stride-8 cell of a crop 4·sqrt(wh) = 299 px wide resized to 256 is 9.3 image px.
+    assert max(errors) < 9.5, errors
+    assert float(np.mean(errors)) < 5.0, errors
+
+
+def test_a_peer_of_eval():
+    assert parse_tracker("correlation") == ("correlation", "")
+    spec = TrackerSpec(kind="correlation")
+    assert spec.label == "correlation-lite0"
+    assert isinstance(build_tracker(spec), CorrelationTracker)
+
+
+def test_track_before_initialize_is_refused():
+    with pytest.raises(RuntimeError, match="before initialize"):
+        CorrelationTracker().track(np.zeros((64, 64, 3), np.uint8))
