@@ -93,5 +93,5 @@ def test_frozen_stem_in_the_tracker_network():
 def test_stem_config_is_checked():
     with pytest.raises(ConfigError, match="stride 8 or 16"):
         ModelConfig(stem="efficientnet_lite0", patch_size=32, template_size=64, search_size=128)
-    with pytest.raises(ConfigError, match="model.stem"):
+    with pytest.raises(ConfigError, match=r"model\.stem"):
         ModelConfig(stem="resnet")

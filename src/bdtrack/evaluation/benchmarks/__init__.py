@@ -8,11 +8,22 @@ attributes) and whose ``check`` compares a tree with the official sequence lengt
 from __future__ import annotations
 
 from bdtrack.data.registry import DatasetSpec
-from bdtrack.evaluation.benchmarks import dtb70, folder, got10k, lasot, otb, uav123, uavdt, uavtrack112, visdrone
+from bdtrack.evaluation.benchmarks import (
+    dtb70,
+    folder,
+    got10k,
+    lasot,
+    otb,
+    realclips,
+    uav123,
+    uavdt,
+    uavtrack112,
+    visdrone,
+)
 
 BENCHMARKS: dict[str, DatasetSpec] = {
     spec.name: spec
-    for module in (uav123, uavdt, visdrone, dtb70, uavtrack112, otb, lasot, got10k, folder)
+    for module in (uav123, uavdt, visdrone, dtb70, uavtrack112, otb, lasot, got10k, realclips, folder)
     for spec in module.SPECS
 }
 
