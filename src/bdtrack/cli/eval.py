@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--tracker",
         default="bdtrack",
-        help="bdtrack (default) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
     )
     p.add_argument("--weights", help="BDTrack checkpoint (default: the bundled model, else an untrained network)")
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
@@ -62,7 +62,7 @@ def tracker_spec(args: argparse.Namespace):
     from bdtrack.evaluation.runner import TrackerSpec, from_weights_options, parse_tracker
 
     kind, name = parse_tracker(args.tracker)
-    if kind == "opencv":
+    if kind in ("opencv", "correlation"):
         if args.weights:
             raise ValueError(f"--weights {args.weights!r} given, but --tracker {args.tracker} has no weights")
         return TrackerSpec(kind, name)

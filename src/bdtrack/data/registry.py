@@ -47,6 +47,7 @@ class DatasetSpec:
         splits: Known split names; the first is the default.
         check: Optional extra checks ``check(root, split, sequences, report)`` (e.g. official lengths).
         description: One line for ``--help`` and docs.
+        cache_root: The root is a cache the loader fills (it is created when missing).
     """
 
     name: str
@@ -55,6 +56,7 @@ class DatasetSpec:
     splits: tuple[str, ...] = ("",)
     check: Callable[[Path, str, list[Sequence], CheckReport], None] | None = None
     description: str = ""
+    cache_root: bool = False
 
 
 def all_datasets() -> dict[str, DatasetSpec]:
@@ -96,6 +98,8 @@ def resolve_root(spec: DatasetSpec, root: str | Path | None, where: str = "--roo
             )
         path = Path(base).expanduser() / spec.default_dir
         source = "BDTRACK_DATA"
+    if spec.cache_root and not path.exists():
+        path.mkdir(parents=True)
     if not path.is_dir():
         raise DatasetLayoutError(f"root {str(path)!r} of dataset {spec.name!r} (from {source}) is not a folder")
     return path
