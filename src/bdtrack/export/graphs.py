@@ -71,10 +71,16 @@ class _Graph(nn.Module):
     def __init__(self, net: BDTrackNet) -> None:
         super().__init__()
         self.net = net
-        w, b = folded_patch_embedding(net)
-        # Parameters, not buffers: the exporter keeps them as initializers, which the export stores once.
-        self.patch_weight = nn.Parameter(w, requires_grad=False)
-        self.patch_bias = nn.Parameter(b, requires_grad=False)
+        self.cnn_stem = net.cfg.stem != "patch"
+        if self.cnn_stem:
+            # A CNN stem has nothing to fold into: the graph normalises, then runs the stem as it is.
+            self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+            self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        else:
+            w, b = folded_patch_embedding(net)
+            # Parameters, not buffers: the exporter keeps them as initializers, which the export stores once.
+            self.patch_weight = nn.Parameter(w, requires_grad=False)
+            self.patch_bias = nn.Parameter(b, requires_grad=False)
 
     @property
     def cfg(self):
@@ -86,6 +92,8 @@ class _Graph(nn.Module):
     def embed_pixels(self, image: torch.Tensor) -> torch.Tensor:
         """uint8 (1, H, W, 3) RGB → patch tokens (1, HW/p², d), normalisation folded in."""
         x = image.permute(0, 3, 1, 2).to(torch.float32)
+        if self.cnn_stem:
+            return self.net.backbone.patch_embed((x / 255.0 - self.mean) / self.std)
         x = F.conv2d(x, self.patch_weight, self.patch_bias, stride=self.cfg.patch_size)
         return x.flatten(2).transpose(1, 2)
 
@@ -182,15 +190,29 @@ class TrackerVitGraph(nn.Module):
     def __init__(self, net: BDTrackNet) -> None:
         super().__init__()
         self.net = net
-        w, b = folded_patch_embedding(net, bgr_normalised=True)
-        self.register_buffer("patch_weight", w, persistent=False)
-        self.register_buffer("patch_bias", b, persistent=False)
+        self.cnn_stem = net.cfg.stem != "patch"
+        if self.cnn_stem:
+            mean = torch.tensor(IMAGENET_MEAN)
+            std = torch.tensor(IMAGENET_STD)
+            flip = [2, 1, 0]
+            # RGB channel c normalised = (s_{2-c}·y_{2-c} + m_{2-c} − m_c)/s_c for OpenCV's BGR blob y.
+            self.register_buffer("bgr_scale", (std[flip] / std).view(1, 3, 1, 1), persistent=False)
+            self.register_buffer("bgr_shift", ((mean[flip] - mean) / std).view(1, 3, 1, 1), persistent=False)
+        else:
+            w, b = folded_patch_embedding(net, bgr_normalised=True)
+            self.register_buffer("patch_weight", w, persistent=False)
+            self.register_buffer("patch_bias", b, persistent=False)
+
+    def _embed(self, blob: torch.Tensor) -> torch.Tensor:
+        if self.cnn_stem:
+            return self.net.backbone.patch_embed(blob.flip(1) * self.bgr_scale + self.bgr_shift)
+        p = self.net.cfg.patch_size
+        return F.conv2d(blob, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
 
     def forward(self, template: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        p = self.net.cfg.patch_size
         bb = self.net.backbone
-        z = F.conv2d(template, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
-        x = F.conv2d(search, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
+        z = self._embed(template)
+        x = self._embed(search)
         t = torch.cat([z + bb.pos_embed_z, x + bb.pos_embed_x], dim=1)
         for b in range(self.net.cfg.depth):
             t = self.net.run_block(b, t)
