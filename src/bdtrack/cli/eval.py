@@ -18,7 +18,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--tracker",
         default="bdtrack",
-        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME "
+        "with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
     )
     p.add_argument("--weights", help="BDTrack checkpoint (default: the bundled model, else an untrained network)")
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
