@@ -40,6 +40,13 @@ train:
   br_weight: 1.0e-4   # ρ
   spar_weight: 1.0e+3 # γ
   spar_target: 0.4    # [choice] τ
+  # Exit training (docs/method.md, "Training the exit gates"): every depth 7..12 trained (deep
+  # supervision), the gates on a per-sample target (is the IoU here within exit_delta of full depth?),
+  # L_br at every supervised depth. The paper's recipe: exit_loss: paper, deep_supervision: {}.
+  deep_supervision: {7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}
+  exit_loss: oracle
+  exit_delta: 0.05
+  br_depths: every
   amp: none
   seed: 3407
   checkpoint_every_epochs: 1

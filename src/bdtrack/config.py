@@ -122,7 +122,8 @@ class TrackConfig:
             which is off by the origin's rounding in ``ostrack`` crop mode, as OSTrack/AVTrack do) [choice].
         hann_window: Multiply the score map by the centred Hann window.
         clip_margin: Keep at least this many pixels of the box inside the image.
-        exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
+        exit_policy: ``dynamic``, ``full``, ``fixed:k``, ``patience:t`` or ``confidence:s``
+            (:func:`parse_exit_policy`).
         color: Channel order of the frames handed in: ``bgr`` (OpenCV) or ``rgb``.
         lost_threshold: ``update()`` reports ``ok=False`` when the top score is below this.
     """
@@ -147,18 +148,34 @@ class TrackConfig:
                 raise ConfigError(f"track.{key}={getattr(self, key)} must be positive")
 
 
-def parse_exit_policy(policy: str, source: str = "exit policy") -> tuple[str, int | None]:
-    """Splits ``dynamic`` / ``full`` / ``fixed:k`` into (kind, k)."""
+EXIT_POLICIES = "dynamic, full, fixed:k (k ≥ 1), patience:t (t ≥ 1), confidence:s (0 < s ≤ 1)"
+
+
+def parse_exit_policy(policy: str, source: str = "exit policy") -> tuple[str, int | float | None]:
+    """Splits an exit policy into (kind, parameter).
+
+    ``dynamic`` and ``full`` have no parameter; ``fixed:k`` runs k blocks; ``patience:t`` exits once the
+    argmax cell of the intermediate score map has stayed the same for t consecutive depths (PABEE);
+    ``confidence:s`` exits once the peak of the intermediate score map reaches s.
+    """
     if policy in ("dynamic", "full"):
         return policy, None
-    if policy.startswith("fixed:"):
+    kind, _, arg = policy.partition(":")
+    if kind in ("fixed", "patience"):
         try:
-            k = int(policy.split(":", 1)[1])
+            k = int(arg)
         except ValueError:
             k = -1
         if k >= 1:
-            return "fixed", k
-    raise ConfigError(f"{source} {policy!r} is not one of dynamic, full, fixed:k (k ≥ 1)")
+            return kind, k
+    elif kind == "confidence":
+        try:
+            s = float(arg)
+        except ValueError:
+            s = -1.0
+        if 0 < s <= 1:
+            return kind, s
+    raise ConfigError(f"{source} {policy!r} is not one of {EXIT_POLICIES}")
 
 
 def _check_choice(key: str, value: str, choices: tuple[str, ...]) -> None:
@@ -210,7 +227,11 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{where} must be a mapping, got {value!r}")
-        return dict(value)
+        key_hint, value_hint = typing.get_args(hint) or (Any, Any)
+        return {
+            _coerce_key(k, key_hint, f"{where}[{k!r}]"): _coerce(v, value_hint, f"{where}[{k!r}]")
+            for k, v in value.items()
+        }
     if hint is Any:
         return value
     if hint is bool:
@@ -237,6 +258,16 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
             return value
         raise ConfigError(f"{where} must be a string, got {value!r}")
     return value
+
+
+def _coerce_key(key: Any, hint: Any, where: str) -> Any:
+    """Mapping keys: as values, except that an integer key may arrive as a string (from JSON)."""
+    if hint is int and isinstance(key, str):
+        try:
+            return int(key)
+        except ValueError:
+            pass
+    return _coerce(key, hint, where)
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:

@@ -196,3 +196,128 @@ def test_bad_policy_and_config_are_named():
         ModelConfig(n_enf=13)
     with pytest.raises(ConfigError, match="search_size=250"):
         ModelConfig(search_size=250)
+
+
+# ---------------------------------------------------------------- deep supervision (training forward)
+def test_forward_deep_heads_equal_the_fixed_depth_forwards(tiny_cfg):
+    net = build_model(tiny_cfg).eval()
+    for gate in net.exit_gates.values():
+        torch.nn.init.normal_(gate.fc.weight, std=2.0)
+    z, x = _inputs(tiny_cfg, 3)
+    z = z * torch.tensor([0.2, 1.0, 3.0]).view(3, 1, 1, 1)
+    with torch.no_grad():
+        deep = net.forward_deep(z, x, heads=[2, 4, 6])
+        dyn = net(z, x, policy="dynamic")
+        for k in (2, 4, 6):
+            ref = net(z, x, policy=f"fixed:{k}")
+            for key in ("score_map", "size_map", "offset_map", "pred_boxes", "score"):
+                torch.testing.assert_close(deep["depth_outputs"][k][key], ref[key], rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(deep["depth_tokens"][k], ref["tokens"], rtol=1e-5, atol=1e-6)
+    assert sorted(deep["depth_outputs"]) == [2, 4, 6] and len(deep["depth_tokens"]) == 7
+    # Every gate is evaluated; the rule's depth and examined gates are those of the dynamic forward.
+    assert deep["exit_scores"].shape == (3, 4)
+    assert deep["exit_layer"].tolist() == dyn["exit_layer"].tolist()
+    assert torch.equal(deep["exit_mask"], dyn["exit_mask"])
+    torch.testing.assert_close(deep["exit_scores"][dyn["exit_mask"]], dyn["exit_scores"][dyn["exit_mask"]])
+
+
+def test_forward_deep_detached_gates_leave_the_features_alone(tiny_cfg):
+    net = build_model(tiny_cfg).train()
+    z, x = _inputs(tiny_cfg, 2)
+    qkv = [blk.attn.qkv.weight for blk in net.backbone.blocks]
+    for gate_grad, reaches in ((False, False), (True, True)):
+        out = net.forward_deep(z, x, heads=[6], gate_grad=gate_grad)
+        grads = torch.autograd.grad(out["exit_scores"].sum(), qkv, allow_unused=True)
+        assert any(g is not None for g in grads) == reaches
+    with pytest.raises(ValueError, match=r"\[7\] lie outside \[1, depth=6\]"):
+        net.forward_deep(z, x, heads=[7])
+
+
+# ---------------------------------------------------------------- patience and confidence policies
+def _identity_from(net: BDTrackNet, first: int) -> None:
+    """Blocks ``first``… add nothing (zero output projections): the tokens stop changing there."""
+    for blk in net.backbone.blocks[first:]:
+        for lin in (blk.attn.proj, blk.mlp.fc2):
+            torch.nn.init.zeros_(lin.weight)
+            torch.nn.init.zeros_(lin.bias)
+
+
+def _cells_and_peaks(net: BDTrackNet, z, x) -> tuple[dict[int, int], dict[int, float]]:
+    cells, peaks = {}, {}
+    for k in range(net.cfg.n_enf, net.cfg.depth + 1):
+        s = net(z, x, policy=f"fixed:{k}")["score_map"].flatten()
+        cells[k], peaks[k] = int(s.argmax()), float(s.max())
+    return cells, peaks
+
+
+@pytest.mark.parametrize(("t", "blocks", "heads"), [(1, 4, 3), (2, 5, 4), (3, 6, 5)])
+def test_patience_exits_when_the_argmax_cell_stops_changing(tiny_cfg, t, blocks, heads):
+    # Blocks 3.. are identities and block 2 is amplified, so the argmax cell of depths 3, 4, 5, 6 is the same
+    # and differs at 2 (checked). Checks run at depths 2..5: patience t exits at depth 3 + t (3 + t − 1
+    # checks); past depth 5 the sample runs all 6 blocks and the head once more.
+    net = build_model(tiny_cfg).eval()
+    _identity_from(net, 3)
+    with torch.no_grad():
+        net.backbone.blocks[2].mlp.fc2.weight.mul_(50.0)
+    z, x = _inputs(tiny_cfg)
+    calls = _count_blocks(net)
+    with torch.no_grad():
+        cells, _ = _cells_and_peaks(net, z, x)
+        assert cells[2] != cells[3] == cells[4] == cells[5] == cells[6], cells
+        calls.clear()
+        out = net(z, x, policy=f"patience:{t}")
+        assert calls == list(range(blocks))  # blocks after the exit are not computed
+        ref = net(z, x, policy=f"fixed:{blocks}")
+    assert out["exit_layer"].tolist() == [blocks] and out["head_calls"].tolist() == [heads]
+    for key in ("score_map", "size_map", "offset_map", "pred_boxes"):
+        torch.testing.assert_close(out[key], ref[key], rtol=0, atol=0)
+
+
+def test_confidence_exits_at_the_first_depth_whose_peak_passes(tiny_cfg):
+    net = build_model(tiny_cfg).eval()
+    z, x = _inputs(tiny_cfg)
+    with torch.no_grad():
+        _, peaks = _cells_and_peaks(net, z, x)
+        # The highest peak among the checked depths 2..5, at its first depth j: every earlier peak is lower.
+        j = max(range(2, 6), key=lambda k: (peaks[k], -k))
+        assert j > 2, peaks  # the case needs a later exit than the first check
+        out = net(z, x, policy=f"confidence:{peaks[j]}")
+        never = net(z, x, policy="confidence:1.0")
+        full = net(z, x, policy="full")
+    assert out["exit_layer"].tolist() == [j] and out["head_calls"].tolist() == [j - 1]
+    torch.testing.assert_close(out["score_map"], net(z, x, policy=f"fixed:{j}")["score_map"], rtol=0, atol=0)
+    assert never["exit_layer"].tolist() == [6] and never["head_calls"].tolist() == [5]
+    torch.testing.assert_close(never["score_map"], full["score_map"], rtol=0, atol=0)
+    assert full["head_calls"].tolist() == [1]
+
+
+@pytest.mark.parametrize("kind", ["patience", "confidence"])
+def test_head_policies_in_a_batch_equal_running_alone(tiny_cfg, kind):
+    net = build_model(tiny_cfg).eval()
+    _identity_from(net, 4)
+    with torch.no_grad():
+        for blk in net.backbone.blocks[2:4]:
+            blk.mlp.fc2.weight.mul_(50.0)
+    z, x = _inputs(tiny_cfg, 6)
+    x = x * torch.linspace(0.2, 3.0, 6).view(6, 1, 1, 1)
+    with torch.no_grad():
+        # confidence: the median peak at the first check, so that some samples exit there and some later.
+        policy = "patience:1" if kind == "patience" else f"confidence:{float(net(z, x, 'fixed:2')['score'].median())}"
+        batch = net(z, x, policy=policy)
+        alone = [net(z[i : i + 1], x[i : i + 1], policy=policy) for i in range(6)]
+    assert batch["exit_layer"].tolist() == [a["exit_layer"].item() for a in alone]
+    assert len(set(batch["exit_layer"].tolist())) > 1, batch["exit_layer"]
+    assert batch["head_calls"].tolist() == [a["head_calls"].item() for a in alone]
+    for i, a in enumerate(alone):
+        torch.testing.assert_close(batch["score_map"][i : i + 1], a["score_map"], rtol=1e-5, atol=1e-6)
+
+
+def test_exit_policy_parser():
+    from bdtrack.config import ConfigError, parse_exit_policy
+
+    assert parse_exit_policy("patience:2") == ("patience", 2)
+    assert parse_exit_policy("confidence:0.6") == ("confidence", 0.6)
+    assert parse_exit_policy("fixed:9") == ("fixed", 9)
+    for bad in ("patience:0", "confidence:1.5", "confidence:x", "pabee:2"):
+        with pytest.raises(ConfigError, match=r"patience:t \(t ≥ 1\), confidence:s"):
+            parse_exit_policy(bad)

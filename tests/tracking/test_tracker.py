@@ -146,3 +146,25 @@ def test_torch_bf16_warns_on_a_cpu_without_bf16_kernels(monkeypatch, caplog, uni
     assert len(warned) == (0 if units else 1)
     if warned:
         assert "use precision='fp32' on this CPU" in warned[0]
+
+
+def test_head_policies_track_with_torch_and_are_refused_by_exported_backends(tiny_cfg, tmp_path):
+    from bdtrack.export.manifest import ExportError
+
+    net = build_model(tiny_cfg)
+    f = _frame()
+    # confidence:1.0 never passes: all 6 blocks, checks at depths 2..5 and the head at 6 (5 head calls),
+    # and the same box as full depth.
+    full, never = (
+        Tracker.from_net(net, TrackConfig(exit_policy="full")),
+        Tracker.from_net(net, TrackConfig(exit_policy="confidence:1.0")),
+    )
+    for t in (full, never):
+        t.initialize(f, (40, 30, 20, 16))
+    a, b = full.track(f), never.track(f)
+    assert (a.exit_layer, a.head_calls) == (6, 1) and (b.exit_layer, b.head_calls) == (6, 5)
+    assert a.box == b.box
+    for backend in ("onnxruntime", "openvino"):
+        with pytest.raises(ExportError, match=r"'patience:2' runs the head at every depth"):
+            Tracker.from_net(net, TrackConfig(exit_policy="patience:2"), backend=backend, export_dir=tmp_path / "x")
+    assert not (tmp_path / "x").exists()  # refused before exporting

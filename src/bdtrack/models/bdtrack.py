@@ -7,19 +7,29 @@ The forward runs in stages so that an exporter can run each on its own:
   block itself;
 * :meth:`BDTrackNet.head`: final norm, the search tokens as a 16×16 map, the center head.
 
-Exit policies: ``dynamic`` (the DEEM rule), ``full`` (never exit) and ``fixed:k`` (run exactly k
-blocks). In a batch every sample exits on its own: an exited sample keeps its tokens and later blocks
-are applied only to the samples still running (training uses the same hard rule). When no sample is
-left running, the loop stops, so at batch 1 a skipped block costs nothing.
+Exit policies: ``dynamic`` (the DEEM rule), ``full`` (never exit), ``fixed:k`` (run exactly k
+blocks), and two policies that need no gates but run the head at every depth from ``n_enf`` on to
+decide: ``patience:t`` (PABEE: exit once the argmax cell of the score map has stayed the same for t
+consecutive depths) and ``confidence:s`` (exit once the score map's peak reaches s). In a batch every
+sample exits on its own: an exited sample keeps its tokens and later blocks are applied only to the
+samples still running. When no sample is left running, the loop stops, so at batch 1 a skipped block
+costs nothing. ``head_calls`` counts the head evaluations of each sample: 1 for the gate policies, one
+per check (the last check's maps are the answer) for patience and confidence, whose cost is
+``exit_layer`` blocks plus ``head_calls`` heads.
+
+Training with deep supervision uses :meth:`BDTrackNet.forward_deep` instead: every block for every
+sample, the head at each supervised depth, every gate evaluated.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 from torch import nn
 
 from bdtrack.config import ModelConfig, parse_exit_policy
-from bdtrack.models.exits import ExitGate, exit_update
+from bdtrack.models.exits import ExitGate, exit_update, rule_depths
 from bdtrack.models.head import CenterHead, decode_boxes
 from bdtrack.models.vit import ViTBackbone
 
@@ -82,14 +92,16 @@ class BDTrackNet(nn.Module):
         Args:
             template: Normalised template crops (B, 3, 128, 128).
             search: Normalised search crops (B, 3, 256, 256).
-            policy: ``dynamic``, ``full`` or ``fixed:k``.
+            policy: An exit policy (:func:`bdtrack.config.parse_exit_policy`).
             exec_blocks: Optional (B,) block counts that override the policy per sample (the blurred
                 pass of MBRV follows the clean pass's exits this way).
 
         Returns:
             ``tokens`` (B, K, d) at each sample's exit, before the final norm; ``exit_scores`` (B, G)
             and ``exit_mask`` (B, G) for the G gated blocks (mask: the gate was examined);
-            ``exit_layer`` (B,) the number of blocks each sample ran.
+            ``exit_layer`` (B,) the number of blocks each sample ran; ``head_calls`` (B,) the head
+            evaluations the policy costs (the final one included). Patience and confidence also return
+            ``head_maps``, the head's maps at each sample's exit (so the head need not run again).
         """
         cfg = self.cfg
         kind, k = parse_exit_policy(policy)
@@ -103,10 +115,12 @@ class BDTrackNet(nn.Module):
         if exec_blocks is not None:
             limit = exec_blocks.to(device=device, dtype=torch.long)
         elif kind == "fixed":
-            limit = torch.full((b,), min(k, cfg.depth), dtype=torch.long, device=device)
+            limit = torch.full((b,), min(int(k), cfg.depth), dtype=torch.long, device=device)
         else:
             limit = torch.full((b,), cfg.depth, dtype=torch.long, device=device)
         use_rule = kind == "dynamic" and exec_blocks is None
+        checks = kind in ("patience", "confidence") and exec_blocks is None
+        checker = _HeadChecks(kind, k, b, device) if checks else None
 
         x = self.backbone.embed(template, search)
         executed = torch.zeros(b, dtype=torch.long, device=device)
@@ -125,6 +139,10 @@ class BDTrackNet(nn.Module):
                     q_rows, leave = exit_update(q[rows], e, cfg.exit_lambda, cfg.exit_threshold)
                     q = q.index_put((rows,), q_rows.detach())
                     active = active.index_put((rows[leave],), torch.zeros_like(rows[leave], dtype=torch.bool))
+            if checker is not None and gate_pos >= 0 and bool(active.any()):
+                rows = active.nonzero(as_tuple=True)[0]
+                leave = checker.check(rows, self.head(x[rows] if b > 1 else x))
+                active = active.index_put((rows[leave],), torch.zeros_like(rows[leave], dtype=torch.bool))
             if not bool(active.any()):
                 break
             if bool(active.all()):
@@ -133,7 +151,13 @@ class BDTrackNet(nn.Module):
                 rows = active.nonzero(as_tuple=True)[0]
                 x = x.index_put((rows,), blk(x[rows]))
             executed = executed + active.long()
-        return {"tokens": x, "exit_scores": exit_scores, "exit_mask": exit_mask, "exit_layer": executed}
+        out = {"tokens": x, "exit_scores": exit_scores, "exit_mask": exit_mask, "exit_layer": executed}
+        if checker is not None:
+            out["head_maps"] = checker.finish(x, self.head)
+            out["head_calls"] = checker.calls
+        else:
+            out["head_calls"] = torch.ones(b, dtype=torch.long, device=device)
+        return out
 
     def forward(
         self,
@@ -151,6 +175,112 @@ class BDTrackNet(nn.Module):
         """
         out = self.forward_tokens(template, search, policy, exec_blocks)
         out["template_tokens"] = out["tokens"][:, : self.cfg.num_template_tokens]
-        out.update(self.head(out["tokens"]))
+        out.update(out.pop("head_maps", None) or self.head(out["tokens"]))
         out["pred_boxes"], out["score"] = decode_boxes(out["score_map"], out["size_map"], out["offset_map"])
         return out
+
+    # ---------------------------------------------------------------- training with every depth
+    def tokens_by_depth(
+        self, template: torch.Tensor, search: torch.Tensor, last: int | None = None
+    ) -> list[torch.Tensor]:
+        """Tokens after 0, 1, …, ``last`` blocks (default: depth) for every sample, no exit: item j has run j blocks."""
+        last = self.cfg.depth if last is None else last
+        x = self.backbone.embed(template, search)
+        tokens = [x]
+        for blk in self.backbone.blocks[:last]:
+            x = blk(x)
+            tokens.append(x)
+        return tokens
+
+    def forward_deep(
+        self, template: torch.Tensor, search: torch.Tensor, heads: Sequence[int], gate_grad: bool = True
+    ) -> dict:
+        """The training forward of deep supervision: every block for every sample, the head at each depth
+        in ``heads``, every gate evaluated on every sample.
+
+        Args:
+            heads: Depths (blocks run) at which the shared final norm and head are applied.
+            gate_grad: False detaches the gates' input, so that a loss on the exit scores trains the gates
+                and leaves the features alone.
+
+        Returns:
+            ``depth_outputs``: {depth: {score_map, size_map, offset_map, pred_boxes, score}};
+            ``depth_tokens``: the list of :meth:`tokens_by_depth`; ``tokens`` at full depth;
+            ``exit_scores`` (B, G) of every gate; ``exit_layer`` (B,) and ``exit_mask`` (B, G): the depth
+            the DEEM rule would choose from these scores and the gates it would examine (detached).
+        """
+        cfg = self.cfg
+        bad = [k for k in heads if not 1 <= k <= cfg.depth]
+        if bad:
+            raise ValueError(f"deep-supervision depths {bad} lie outside [1, depth={cfg.depth}]")
+        tokens = self.tokens_by_depth(template, search)
+        b = template.shape[0]
+        gated = list(self.gated_blocks)
+        if gated:
+            scores = [
+                self.exit_score(g, tokens[g][:, :, :1] if gate_grad else tokens[g][:, :, :1].detach()) for g in gated
+            ]
+            exit_scores = torch.stack(scores, dim=1)
+        else:
+            exit_scores = template.new_zeros((b, 0))
+        exit_layer, exit_mask = rule_depths(
+            exit_scores.detach().float(), cfg.n_enf, cfg.depth, cfg.exit_lambda, cfg.exit_threshold
+        )
+        depth_outputs = {}
+        for k in sorted(set(heads)):
+            maps = self.head(tokens[k])
+            maps["pred_boxes"], maps["score"] = decode_boxes(maps["score_map"], maps["size_map"], maps["offset_map"])
+            depth_outputs[k] = maps
+        return {
+            "depth_outputs": depth_outputs,
+            "depth_tokens": tokens,
+            "tokens": tokens[-1],
+            "exit_scores": exit_scores,
+            "exit_mask": exit_mask,
+            "exit_layer": exit_layer,
+        }
+
+
+class _HeadChecks:
+    """The per-depth decisions of the patience and confidence policies, and the maps they exit with."""
+
+    def __init__(self, kind: str, param: int | float | None, b: int, device: torch.device) -> None:
+        self.kind = kind
+        self.param = param
+        self.calls = torch.zeros(b, dtype=torch.long, device=device)
+        self.last_cell = torch.full((b,), -1, dtype=torch.long, device=device)
+        self.same = torch.zeros(b, dtype=torch.long, device=device)
+        self.maps: dict[str, torch.Tensor] | None = None
+        self.done = torch.zeros(b, dtype=torch.bool, device=device)
+
+    def check(self, rows: torch.Tensor, maps: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Records one head evaluation of ``rows``; returns which of them exit here (bool per row)."""
+        self.calls[rows] += 1
+        flat = maps["score_map"].flatten(1).float()
+        if self.kind == "patience":
+            cell = flat.argmax(dim=1)
+            same = torch.where(cell == self.last_cell[rows], self.same[rows] + 1, torch.zeros_like(cell))
+            self.same[rows] = same
+            self.last_cell[rows] = cell
+            leave = same >= int(self.param)
+        else:
+            leave = flat.max(dim=1).values >= float(self.param)
+        self._store(rows[leave], {k: v[leave] for k, v in maps.items()})
+        return leave
+
+    def _store(self, rows: torch.Tensor, maps: dict[str, torch.Tensor]) -> None:
+        if self.maps is None:
+            n = self.calls.shape[0]
+            self.maps = {k: v.new_zeros((n, *v.shape[1:])) for k, v in maps.items()}
+        for k, v in maps.items():
+            self.maps[k] = self.maps[k].index_put((rows,), v.to(self.maps[k].dtype))
+        self.done[rows] = True
+
+    def finish(self, tokens: torch.Tensor, head) -> dict[str, torch.Tensor]:
+        """The maps at exit: those of the exiting checks, the head at full depth for the others."""
+        rest = (~self.done).nonzero(as_tuple=True)[0]
+        if len(rest):
+            self.calls[rest] += 1
+            self._store(rest, head(tokens[rest]))
+        assert self.maps is not None
+        return self.maps

@@ -25,12 +25,14 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 @dataclass
 class EngineOutput:
-    """Head outputs for one search crop: (H, W) score, (2, H, W) size and offset maps, blocks run."""
+    """Head outputs for one search crop: (H, W) score, (2, H, W) size and offset maps, blocks run, and the
+    head evaluations it cost (more than 1 for the patience and confidence policies)."""
 
     score_map: np.ndarray
     size_map: np.ndarray
     offset_map: np.ndarray
     exit_layer: int
+    head_calls: int = 1
 
 
 class Engine(Protocol):
@@ -58,7 +60,7 @@ class TorchEngine:
     Args:
         net: The network (put in eval mode here).
         device: Where to run it.
-        exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
+        exit_policy: An exit policy (:func:`bdtrack.config.parse_exit_policy`).
         precision: ``fp32`` or ``bf16`` (autocast).
     """
 
@@ -89,10 +91,11 @@ class TorchEngine:
         dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.precision)
         with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
             tok = self.net.forward_tokens(self._template, x, self.exit_policy)
-            maps = self.net.head(tok["tokens"])
+            maps = tok["head_maps"] if "head_maps" in tok else self.net.head(tok["tokens"])
         return EngineOutput(
             score_map=maps["score_map"][0, 0].float().cpu().numpy(),
             size_map=maps["size_map"][0].float().cpu().numpy(),
             offset_map=maps["offset_map"][0].float().cpu().numpy(),
             exit_layer=int(tok["exit_layer"][0]),
+            head_calls=int(tok["head_calls"][0]),
         )

@@ -97,7 +97,7 @@ class ExportedEngine:
         self._threshold = float(rule["threshold"])
         self._gated = set(manifest.gated_blocks)
         self._depth = manifest.depth
-        kind, k = parse_exit_policy(exit_policy)
+        kind, k = _graph_policy(exit_policy)
         if kind == "dynamic" and not self._gated:
             kind = "full"
         if kind == "full":
@@ -203,6 +203,17 @@ class ExportedEngine:
         return maps, exit_at
 
 
+def _graph_policy(exit_policy: str) -> tuple[str, int | float | None]:
+    """The parsed policy, refusing those that the exported graphs cannot run yet."""
+    kind, k = parse_exit_policy(exit_policy)
+    if kind in ("patience", "confidence"):
+        raise ExportError(
+            f"exit policy {exit_policy!r} runs the head at every depth to decide, which the exported graphs "
+            "do not offer yet; use backend 'torch' for it, or dynamic, full or fixed:k here"
+        )
+    return kind, k
+
+
 def _check_crop(image: np.ndarray, shape: tuple[int, int, int], what: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != shape:
         got = (image.dtype, image.shape) if isinstance(image, np.ndarray) else type(image).__name__
@@ -289,6 +300,7 @@ def build_export_engine(
         from bdtrack.tracking.engines_openvino import OpenVinoGraphs as runtime_cls
     else:
         raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+    _graph_policy(exit_policy)
     runtime_cls.check(precision)
     if net is None:
         if export_dir is None:

@@ -33,11 +33,14 @@ class TrackResult:
         box: (x, y, w, h) in image pixels, always finite and inside the frame.
         score: The frame's confidence: the top of the (unwindowed) score map, in [0, 1].
         exit_layer: Number of Transformer blocks the network ran for this frame.
+        head_calls: Head evaluations of this frame (1, or one per check of the patience and confidence
+            exit policies).
     """
 
     box: tuple[float, float, float, float]
     score: float
     exit_layer: int
+    head_calls: int = 1
 
 
 class Tracker:
@@ -138,7 +141,7 @@ class Tracker:
         box, score = self._decode(out, win, hw)
         self._box = box
         self._hw = hw
-        return TrackResult(tuple(float(v) for v in box), score, out.exit_layer)
+        return TrackResult(tuple(float(v) for v in box), score, out.exit_layer, out.head_calls)
 
     def _search_crop(self, frame: np.ndarray, win) -> tuple[np.ndarray, tuple[int, int]]:
         """The RGB search crop (in a reused buffer) and the frame's (H, W).

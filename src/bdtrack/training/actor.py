@@ -7,6 +7,10 @@ template for MBRV (before normalisation, METHOD.md §3) and normalises with the 
 :class:`TrainingModel` runs the clean pass and the blurred pass at the clean pass's exit depth in one
 forward (so DistributedDataParallel sees one forward per step); :meth:`BDTrackActor.compute_losses` gives
 L = L_cls + 2·L_iou + 5·L_L1 + ρ·L_br + γ·L_spar and a dict of detached stats.
+
+With ``train.deep_supervision`` every sample runs every block and the task loss is the weighted mean over
+the supervised depths; with ``train.exit_loss=oracle`` the gates learn, by a binary cross-entropy, whether
+exiting at their depth keeps the IoU of full depth (docs/method.md, "Training the exit gates").
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from torch import nn
 
 from bdtrack.config import ModelConfig
 from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.models.exits import oracle_targets, soft_depth
 from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD
 from bdtrack.training.config import TrainConfig
 from bdtrack.training.losses import (
@@ -28,6 +33,7 @@ from bdtrack.training.losses import (
     gaussian_heatmap,
     giou_loss,
     l1_loss,
+    oracle_exit_loss,
     sparsity_loss,
 )
 
@@ -67,21 +73,46 @@ class TrainingModel(nn.Module):
         search: torch.Tensor,
         template_blurred: torch.Tensor | None = None,
         deem_active: bool = True,
+        heads: tuple[int, ...] = (),
+        gate_grad: bool = True,
+        br_every: bool = False,
     ) -> dict[str, torch.Tensor]:
         """Clean pass [Z, X] (the DEEM rule when ``deem_active``, else full depth) and, when a blurred
         template is given, the pass [Z′, X] with each sample running as many blocks as in the clean pass.
 
+        With ``heads`` (deep supervision) the clean pass is :meth:`BDTrackNet.forward_deep` (``gate_grad``
+        as there) and the blurred pass gives the template tokens at every depth of ``heads``
+        (``br_every``) or at the depth the DEEM rule picks from the clean scores (full depth while DEEM
+        is inactive).
+
         Returns:
-            The network's outputs plus ``template_tokens_blurred`` (B, K_z, d) with MBRV. Without DEEM
-            active the exit scores come back detached, so no parameter is reachable from the outputs
-            without reaching the loss (what DDP's unused-parameter search relies on).
+            The network's outputs plus ``template_tokens_blurred`` (B, K_z, d) with MBRV, or, with
+            ``br_every``, ``template_tokens_at`` / ``template_tokens_blurred_at`` ({depth: (B, K_z, d)}).
+            Without DEEM active the exit scores come back detached, so no parameter is reachable from the
+            outputs without reaching the loss (what DDP's unused-parameter search relies on).
         """
-        out = self.net(template, search, policy="dynamic" if deem_active else "full")
+        kz = self.net.cfg.num_template_tokens
+        if heads:
+            out = self.net.forward_deep(template, search, heads, gate_grad=gate_grad)
+            depth_tokens = out.pop("depth_tokens")
+            if not deem_active:
+                out["exit_layer"] = torch.full_like(out["exit_layer"], self.net.cfg.depth)
+        else:
+            out = self.net(template, search, policy="dynamic" if deem_active else "full")
         if not deem_active:
             out["exit_scores"] = out["exit_scores"].detach()
-        if template_blurred is not None:
-            blurred = self.net.forward_tokens(template_blurred, search, exec_blocks=out["exit_layer"])
-            out["template_tokens_blurred"] = blurred["tokens"][:, : self.net.cfg.num_template_tokens]
+        if template_blurred is None:
+            return out
+        if heads and br_every:
+            blurred_tokens = self.net.tokens_by_depth(template_blurred, search, last=max(heads))
+            out["template_tokens_at"] = {k: depth_tokens[k][:, :kz] for k in heads}
+            out["template_tokens_blurred_at"] = {k: blurred_tokens[k][:, :kz] for k in heads}
+            return out
+        if heads:
+            rows = torch.arange(template.shape[0], device=template.device)
+            out["template_tokens"] = torch.stack([t[:, :kz] for t in depth_tokens])[out["exit_layer"], rows]
+        blurred = self.net.forward_tokens(template_blurred, search, exec_blocks=out["exit_layer"])
+        out["template_tokens_blurred"] = blurred["tokens"][:, :kz]
         return out
 
 
@@ -165,55 +196,104 @@ class BDTrackActor:
         return inputs
 
     def forward(self, model: nn.Module, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        return model(inputs["template"], inputs["search"], inputs.get("template_blurred"), deem_active=self.deem_active)
+        cfg = self.cfg
+        return model(
+            inputs["template"],
+            inputs["search"],
+            inputs.get("template_blurred"),
+            deem_active=self.deem_active,
+            heads=cfg.supervised_depths,
+            gate_grad=cfg.exit_loss == "paper",
+            br_every=cfg.br_depths == "every",
+        )
 
-    def compute_losses(
-        self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The total loss and detached stats (``loss``, ``loss_cls``, ``loss_giou``, ``loss_l1``,
-        ``loss_br``, ``loss_spar``, ``iou``, ``exit_layer``, ``exit_score``)."""
+    def _task_losses(
+        self, outputs: dict[str, torch.Tensor], gt: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(focal, GIoU, L1, IoU per sample) of one head's outputs against the GT boxes."""
         cfg = self.cfg
         # Re-clamped in fp32: under bf16 autocast the head's clamp at 1 − 1e-4 rounds to 1, and log(1 − p)
         # of the focal loss would be −inf.
         score_map = outputs["score_map"].float().clamp(1e-4, 1 - 1e-4)
-        device = score_map.device
-        gt = batch["search_box"].to(device, torch.float32)
         heat = gaussian_heatmap(gt, score_map.shape[-1], cfg.heatmap_min_overlap)
         num_pos = self.reduce_sum(heat.eq(1).sum().float())
         l_cls = focal_loss(score_map, heat, cfg.focal_alpha, cfg.focal_beta, num_pos, self.world_size)
         pred_xyxy = box_cxcywh_to_xyxy(outputs["pred_boxes"].float())
         gt_xyxy = box_xywh_to_xyxy(gt).clamp(0.0, 1.0)
         l_giou, iou = giou_loss(pred_xyxy, gt_xyxy)
-        l_l1 = l1_loss(pred_xyxy, gt_xyxy)
-        zero = score_map.new_zeros(())
-        l_br = (
-            blur_robust_loss(outputs["template_tokens"], outputs["template_tokens_blurred"])
-            if "template_tokens_blurred" in outputs
-            else zero
-        )
-        l_spar = (
-            sparsity_loss(outputs["exit_scores"], outputs["exit_mask"], cfg.spar_target) if self.deem_active else zero
-        )
+        return l_cls, l_giou, l1_loss(pred_xyxy, gt_xyxy), iou
+
+    def compute_losses(
+        self, batch: dict[str, torch.Tensor], outputs: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The total loss and detached stats (``loss``, ``loss_cls``, ``loss_giou``, ``loss_l1``,
+        ``loss_br``, ``loss_spar``, ``loss_exit``, ``loss_budget``, ``iou``, ``exit_layer``,
+        ``exit_score``; with deep supervision also ``iou_at_<depth>`` and ``exit_target``, the share of
+        oracle targets that say exit)."""
+        cfg = self.cfg
+        device = outputs["exit_layer"].device
+        gt = batch["search_box"].to(device, torch.float32)
+        stats: dict[str, torch.Tensor] = {}
+        if "depth_outputs" in outputs:
+            weights = {k: cfg.deep_supervision[k] for k in cfg.supervised_depths}
+            total = sum(weights.values())
+            per_depth = {k: self._task_losses(outputs["depth_outputs"][k], gt) for k in weights}
+            l_cls, l_giou, l_l1 = (sum(weights[k] * per_depth[k][i] for k in weights) / total for i in range(3))
+            ious = {k: v[3] for k, v in per_depth.items()}
+            iou = ious[max(ious)]
+            stats.update({f"iou_at_{k}": v.mean() for k, v in ious.items()})
+        else:
+            l_cls, l_giou, l_l1, iou = self._task_losses(outputs, gt)
+            ious = {}
+        zero = l_cls.new_zeros(())
+        if "template_tokens_blurred_at" in outputs:
+            weights = {k: cfg.deep_supervision[k] for k in outputs["template_tokens_blurred_at"]}
+            clean, blurred = outputs["template_tokens_at"], outputs["template_tokens_blurred_at"]
+            l_br = sum(w * blur_robust_loss(clean[k], blurred[k]) for k, w in weights.items()) / sum(weights.values())
+        elif "template_tokens_blurred" in outputs:
+            l_br = blur_robust_loss(outputs["template_tokens"], outputs["template_tokens_blurred"])
+        else:
+            l_br = zero
+        l_spar, l_exit, l_budget = zero, zero, zero
+        scores = outputs["exit_scores"]
+        gated = self.deem_active and scores.shape[1] > 0
+        if gated and cfg.exit_loss == "paper":
+            l_spar = sparsity_loss(scores, outputs["exit_mask"], cfg.spar_target)
+        if gated and cfg.exit_loss == "oracle":
+            m = self.model_cfg
+            targets = oracle_targets(ious, range(m.n_enf, m.depth), m.depth, cfg.exit_delta)
+            l_exit = oracle_exit_loss(scores, targets)
+            stats["exit_target"] = targets.mean()
+        if gated and cfg.depth_budget > 0:
+            m = self.model_cfg
+            mean_depth = soft_depth(scores, m.n_enf, m.exit_lambda, m.exit_threshold).mean()
+            l_budget = (mean_depth - cfg.depth_budget).clamp_min(0) ** 2
         loss = (
             cfg.cls_weight * l_cls
             + cfg.giou_weight * l_giou
             + cfg.l1_weight * l_l1
             + cfg.br_weight * l_br
             + cfg.spar_weight * l_spar
+            + cfg.exit_loss_weight * l_exit
+            + cfg.budget_weight * l_budget
         )
-        stats = {
-            "loss": loss,
-            "loss_cls": l_cls,
-            "loss_giou": l_giou,
-            "loss_l1": l_l1,
-            "loss_br": l_br,
-            "loss_spar": l_spar,
-            "iou": iou.mean(),
-            "exit_layer": outputs["exit_layer"].float().mean(),
-        }
+        stats.update(
+            {
+                "loss": loss,
+                "loss_cls": l_cls,
+                "loss_giou": l_giou,
+                "loss_l1": l_l1,
+                "loss_br": l_br,
+                "loss_spar": l_spar,
+                "loss_exit": l_exit,
+                "loss_budget": l_budget,
+                "iou": iou.mean(),
+                "exit_layer": outputs["exit_layer"].float().mean(),
+            }
+        )
         mask = outputs["exit_mask"]
         if mask.numel():
-            stats["exit_score"] = (outputs["exit_scores"].float() * mask).sum() / mask.sum().clamp_min(1)
+            stats["exit_score"] = (scores.float() * mask).sum() / mask.sum().clamp_min(1)
         return loss, {k: v.detach() for k, v in stats.items()}
 
     def __call__(

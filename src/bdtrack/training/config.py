@@ -16,6 +16,8 @@ from bdtrack.config import ConfigError, ModelConfig, apply_overrides, from_dict,
 from bdtrack.data.config import DataConfig
 
 AMP_MODES = ("none", "bf16", "fp16")
+EXIT_LOSSES = ("paper", "oracle")
+BR_DEPTHS = ("exit", "every")
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,24 @@ class TrainConfig:
         spar_target: τ, the target mean exit score of L_spar (0.4).
         deem_start_epoch: Epochs (0-based) before this one train at full depth without L_spar; from this
             epoch on the DEEM rule routes the samples and L_spar is on (0 = from the start, as the paper).
+        deep_supervision: {depth: weight}: run every block for every sample and apply the shared final
+            norm and head at each depth (blocks run) with a weight > 0; the task loss (focal, GIoU, L1) is
+            the weighted mean over those depths. Depths lie in [n_enf, depth]; a weight of 0 skips that
+            depth's head. Empty (default, the paper): one head at each sample's exit depth.
+        exit_loss: What trains the exit gates. ``paper``: γ·L_spar, as the paper. ``oracle``: a binary
+            cross-entropy of each gate's e against a per-sample target, 1[IoU at the gate's depth ≥ IoU at
+            full depth − ``exit_delta``] from the deep-supervised heads (detached), with the gates' input
+            detached (:func:`bdtrack.models.exits.oracle_targets`; needs ``deep_supervision`` with the
+            full depth). See docs/method.md, "Training the exit gates".
+        exit_delta: δ of the oracle target: the IoU an exit may lose against full depth (0.05).
+        exit_loss_weight: Weight of the oracle loss (1).
+        depth_budget: With > 0, a penalty budget_weight·max(0, mean soft depth of the batch − this)² on the
+            DEEM rule's depth (:func:`bdtrack.models.exits.soft_depth`), on the batch mean, never per
+            sample. 0 = off.
+        budget_weight: Weight of the depth budget (1).
+        br_depths: Where L_br applies with deep supervision: ``every`` supervised depth (weighted as the
+            task loss; default, since inference may exit at any of them) or the ``exit`` depth the DEEM rule
+            picks from the clean pass's scores. Without deep supervision L_br is at the exit depth.
         amp: ``none`` (fp32, the paper), ``bf16`` (autocast; CPU or GPU) or ``fp16`` (autocast and a
             GradScaler; GPU only).
         compile: ``torch.compile`` each Transformer block and the head (the exit loop itself stays eager).
@@ -82,6 +102,14 @@ class TrainConfig:
     spar_weight: float = 1e3
     spar_target: float = 0.4
     deem_start_epoch: int = 0
+    # Exit training beyond the paper (issue 14): deep supervision, the oracle exit loss, where L_br applies.
+    deep_supervision: dict[int, float] = field(default_factory=dict)
+    exit_loss: str = "paper"
+    exit_delta: float = 0.05
+    exit_loss_weight: float = 1.0
+    depth_budget: float = 0.0
+    budget_weight: float = 1.0
+    br_depths: str = "every"
     amp: str = "none"
     compile: bool = False
     sync_bn: bool = True
@@ -102,6 +130,15 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.amp not in AMP_MODES:
             raise ConfigError(f"train.amp={self.amp!r} is not one of {', '.join(AMP_MODES)}")
+        if self.exit_loss not in EXIT_LOSSES:
+            raise ConfigError(f"train.exit_loss={self.exit_loss!r} is not one of {', '.join(EXIT_LOSSES)}")
+        if self.br_depths not in BR_DEPTHS:
+            raise ConfigError(f"train.br_depths={self.br_depths!r} is not one of {', '.join(BR_DEPTHS)}")
+        negative = {k: w for k, w in self.deep_supervision.items() if w < 0}
+        if negative:
+            raise ConfigError(f"train.deep_supervision={self.deep_supervision} has negative weights {negative}")
+        if self.deep_supervision and not self.supervised_depths:
+            raise ConfigError(f"train.deep_supervision={self.deep_supervision} has no depth with a weight > 0")
         for key in ("epochs", "batch_size", "checkpoint_every_epochs", "log_every_steps", "keep_last"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"train.{key}={getattr(self, key)} must be at least 1")
@@ -117,6 +154,10 @@ class TrainConfig:
             "giou_weight",
             "l1_weight",
             "deem_start_epoch",
+            "exit_delta",
+            "exit_loss_weight",
+            "depth_budget",
+            "budget_weight",
             "checkpoint_every_steps",
             "keep_every_epochs",
             "threads",
@@ -127,6 +168,11 @@ class TrainConfig:
             raise ConfigError(f"train.lr_drop_epoch={self.lr_drop_epoch} must be at least 1")
         if not 0 < self.heatmap_min_overlap < 1:
             raise ConfigError(f"train.heatmap_min_overlap={self.heatmap_min_overlap} must lie in (0, 1)")
+
+    @property
+    def supervised_depths(self) -> tuple[int, ...]:
+        """The depths of ``deep_supervision`` with a weight > 0, ascending (empty without it)."""
+        return tuple(sorted(k for k, w in self.deep_supervision.items() if w > 0))
 
 
 @dataclass(frozen=True)
@@ -151,6 +197,21 @@ class RunConfig:
                 raise ConfigError(
                     f"data.{key}={getattr(self.data, key)} does not match model.{key}={getattr(self.model, key)}"
                 )
+        m, t = self.model, self.train
+        outside = sorted(k for k in t.deep_supervision if not m.n_enf <= k <= m.depth)
+        if outside:
+            raise ConfigError(
+                f"train.deep_supervision depths {outside} lie outside [model.n_enf={m.n_enf}, model.depth={m.depth}]"
+            )
+        if m.deem and t.exit_loss == "oracle" and m.depth not in t.supervised_depths:
+            raise ConfigError(
+                f"train.exit_loss=oracle compares each depth with full depth {m.depth}, so "
+                f"train.deep_supervision={t.deep_supervision} needs depth {m.depth} with a weight > 0"
+            )
+        if t.depth_budget and not m.n_enf <= t.depth_budget <= m.depth:
+            raise ConfigError(
+                f"train.depth_budget={t.depth_budget} lies outside [model.n_enf={m.n_enf}, model.depth={m.depth}]"
+            )
         if self.data.samples_per_epoch < self.train.batch_size:
             raise ConfigError(
                 f"data.samples_per_epoch={self.data.samples_per_epoch} is smaller than "

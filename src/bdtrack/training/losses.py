@@ -6,6 +6,7 @@
 * :func:`giou_loss` and :func:`l1_loss` on x1y1x2y2 boxes (GT clamped to [0, 1] by the caller).
 * :func:`blur_robust_loss`: L_br, the squared distance of the clean and blurred template tokens.
 * :func:`sparsity_loss`: L_spar, (mean examined exit score − τ)² per sample.
+* :func:`oracle_exit_loss`: the binary cross-entropy of the exit scores against per-sample targets.
 
 All take and return float32 tensors; the actor casts autocast outputs up before calling them.
 """
@@ -150,3 +151,16 @@ def sparsity_loss(exit_scores: torch.Tensor, exit_mask: torch.Tensor, target: fl
     mean = (exit_scores.float() * mask).sum(dim=1) / count.clamp_min(1)
     per_sample = torch.where(count > 0, (mean - target) ** 2, torch.zeros_like(mean))
     return per_sample.mean()
+
+
+def oracle_exit_loss(exit_scores: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of the exit scores e (B, G) against 0/1 targets (B, G), mean over all entries.
+
+    Written out in float32 (e clamped to [1e-6, 1 − 1e-6]) rather than ``F.binary_cross_entropy``, which
+    autocast refuses on CUDA.
+    """
+    if exit_scores.numel() == 0:
+        return exit_scores.new_zeros(())
+    e = exit_scores.float().clamp(1e-6, 1 - 1e-6)
+    t = targets.float()
+    return -(t * torch.log(e) + (1 - t) * torch.log(1 - e)).mean()
