@@ -22,6 +22,7 @@ _COMMAND_MODULES = [
     "bdtrack.cli.data",
     "bdtrack.cli.eval",
     "bdtrack.cli.analyze",
+    "bdtrack.cli.calibrate",
     "bdtrack.cli.train",
     "bdtrack.cli.export_weights",
     "bdtrack.cli.export",

@@ -1,0 +1,64 @@
+"""``bdtrack calibrate WEIGHTS --dataset NAME --root PATH --out NEW``: DEEM's exit threshold chosen on held-out data.
+
+Tracks the validation sequences once at full depth, recording every gate's score and the box at every
+exit depth, picks the threshold 1 − ε of the DEEM rule for a target mean depth (``--target-depth``) or a
+largest AUC drop against full depth (``--max-drop``, in points), and writes the same weights with that
+threshold in their model config (see :mod:`bdtrack.evaluation.calibrate`).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="pick DEEM's exit threshold on a validation split; write new weights")
+    p.add_argument("weights", help="BDTrack weights (.safetensors / .pt) with exit gates")
+    p.add_argument("--dataset", required=True, help="benchmark name of the validation sequences (e.g. uav123)")
+    p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
+    p.add_argument("--split", help="split or subset (default: the benchmark's first)")
+    p.add_argument("--sequences", help="comma-separated sequence names to use (default: all)")
+    goal = p.add_mutually_exclusive_group(required=True)
+    goal.add_argument("--target-depth", type=float, help="the most accurate threshold with at most this mean depth")
+    goal.add_argument("--max-drop", type=float, help="the fewest blocks with at most this AUC loss (points) vs full")
+    p.add_argument("--out", required=True, help="the calibrated weights file (.safetensors or .pt)")
+    p.add_argument("--device", default="cpu", help="cpu (default), cuda, ...")
+    p.add_argument("--threads", type=int, help="torch threads")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from bdtrack.data.registry import get_dataset, resolve_root
+    from bdtrack.evaluation.calibrate import calibrate, save_calibrated
+    from bdtrack.models.checkpoint import load_model, read_checkpoint
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    dataset = get_dataset(args.dataset)
+    root = resolve_root(dataset, args.root)
+    split = args.split if args.split is not None else dataset.splits[0]
+    sequences = dataset.load(root, split)
+    if args.sequences:
+        wanted = [s.strip() for s in args.sequences.split(",") if s.strip()]
+        unknown = sorted(set(wanted) - {s.name for s in sequences})
+        if unknown:
+            raise ValueError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
+        sequences = [s for s in sequences if s.name in set(wanted)]
+    net = load_model(args.weights).to(args.device)
+    result = calibrate(net, sequences, args.target_depth, args.max_drop, device=args.device)
+    _, _, meta = read_checkpoint(args.weights)
+    kept = {k: v for k, v in meta.items() if k not in ("format", "bdtrack_version", "model_config", "calibration")}
+    out = save_calibrated(net, result, args.out, str(args.weights), kept)
+
+    def row(label: str, c) -> str:
+        return f"| {label} | {c.threshold:.4f} | {c.mean_depth:.2f} | {100 * c.auc:.1f} | {100 * c.precision_20:.1f} |"
+
+    print(f"{result.sequences} sequences, {result.frames} tracked frames of {args.dataset} (open loop)")
+    print("| | threshold | mean blocks | AUC | P@20 |\n|---|---:|---:|---:|---:|")
+    print(row("full depth", result.full))
+    print(row("current", result.current))
+    print(row(f"chosen ({result.criterion})", result.chosen))
+    print(f"wrote {out} (model.exit_eps = {1.0 - result.chosen.threshold:.6g}); check it with bdtrack eval")
+    return 0

@@ -1,0 +1,131 @@
+"""Threshold calibration: the recorded depths agree with the tracker, the criteria pick what they say, and
+the written weights carry the threshold."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+from tests.conftest import tiny_model_config
+from tests.evaluation.eval_layouts import moving_square_benchmark
+
+from bdtrack.config import TrackConfig
+from bdtrack.evaluation.benchmarks import BENCHMARKS
+from bdtrack.evaluation.calibrate import (
+    EveryDepthEngine,
+    calibrate,
+    candidate_thresholds,
+    evaluate_threshold,
+    record_sequence,
+    save_calibrated,
+)
+from bdtrack.evaluation.metrics import get_convention, score_sequence, summarize
+from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
+from bdtrack.models import build_model
+from bdtrack.models.checkpoint import load_model, read_checkpoint
+from bdtrack.tracking import Tracker
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("bench")
+    moving_square_benchmark(root, n=12)
+    sequences = BENCHMARKS["uav123"].load(root, "UAV123")
+    torch.manual_seed(0)
+    net = build_model(tiny_model_config()).eval()
+    spread_exit_gates(net, MovingTargetClip(12, (120, 160), (40, 40), seed=1))
+    return net, sequences, root
+
+
+def _track(net, seq, policy):
+    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy))
+    tracker.initialize(seq.frame(0), tuple(seq.boxes[0]))
+    results = [tracker.track(seq.frame(i)) for i in range(1, len(seq.frames))]
+    return np.array([tuple(seq.boxes[0])] + [r.box for r in results]), [r.exit_layer for r in results]
+
+
+def test_recorded_depths_agree_with_the_tracker(setup):
+    net, sequences, _ = setup
+    seq = sequences[0]
+    engine = EveryDepthEngine(net)
+    rec = record_sequence(Tracker(engine, TrackConfig(exit_policy="full"), 32, 64), engine, seq)
+    assert rec.boxes.shape == (12, 5, 4) and rec.scores.shape == (11, 4)  # depths 2..6, gates 2..5
+    full, _ = _track(net, seq, "full")
+    np.testing.assert_allclose(rec.boxes[:, -1], full, rtol=0, atol=1e-9)
+    # The first tracked frame's crop is the same for every policy: depth k's box is fixed:k's.
+    for j, k in enumerate(range(2, 7)):
+        fixed, _ = _track(net, seq, f"fixed:{k}")
+        np.testing.assert_allclose(rec.boxes[1, j], fixed[1], rtol=0, atol=1e-6)
+    _, layers = _track(net, seq, "dynamic")
+    hit = np.cumsum(rec.scores[0]) >= net.cfg.exit_threshold
+    assert layers[0] == (2 + int(np.argmax(hit)) if hit.any() else 6)
+
+
+def test_thresholds_and_criteria(setup, tmp_path):
+    net, sequences, _ = setup
+    conv = get_convention("bdtrack")
+    engine = EveryDepthEngine(net)
+    tracker = Tracker(engine, TrackConfig(exit_policy="full"), 32, 64)
+    records = [record_sequence(tracker, engine, s) for s in sequences]
+    thresholds = candidate_thresholds(records, 1.0, count=10)
+    assert len(thresholds) == 12 and thresholds == sorted(thresholds)
+    low, high = (
+        evaluate_threshold(records, thresholds[0], 2, 6, 1.0, conv),
+        evaluate_threshold(records, thresholds[-1], 2, 6, 1.0, conv),
+    )
+    assert low.mean_depth == 2.0 and high.mean_depth == 6.0
+    full = summarize([score_sequence(_track(net, s, "full")[0], s.boxes, conv, None, s.name) for s in sequences])
+    assert high.auc == pytest.approx(full.auc, abs=1e-12)
+
+    by_depth = calibrate(net, sequences, target_depth=4.0, count=10)
+    assert by_depth.chosen.mean_depth <= 4.0
+    assert len({c.mean_depth for c in by_depth.candidates}) >= 5  # the gates spread the exits
+    assert all(c.auc <= by_depth.chosen.auc for c in by_depth.candidates if c.mean_depth <= 4.0)
+    assert by_depth.full.mean_depth == 6.0 and by_depth.frames == 22 and by_depth.sequences == 2
+    by_drop = calibrate(net, sequences, max_drop=0.0, count=10)
+    assert by_drop.chosen.auc >= by_drop.full.auc
+    assert all(c.mean_depth >= by_drop.chosen.mean_depth for c in by_drop.candidates if c.auc >= by_drop.full.auc)
+    with pytest.raises(ValueError, match=r"target mean depth 1\.0 lies outside \[n_enf=2, depth=6\]"):
+        calibrate(net, sequences, target_depth=1.0)
+
+    # Written and read back at a threshold of intermediate depth.
+    mid = dataclasses.replace(by_depth, chosen=by_depth.candidates[len(by_depth.candidates) // 2])
+    assert 2.5 < mid.chosen.mean_depth < 5.5, mid.chosen
+    out = save_calibrated(net, mid, tmp_path / "cal.safetensors", "random.safetensors", {"trained": "x"})
+    loaded = load_model(out)
+    assert loaded.cfg.exit_threshold == pytest.approx(mid.chosen.threshold, abs=1e-12)
+    torch.testing.assert_close(loaded.state_dict(), net.state_dict(), rtol=0, atol=0)
+    _, _, meta = read_checkpoint(out)
+    record = json.loads(meta["calibration"])
+    assert record["threshold"] == mid.chosen.threshold and meta["trained"] == "x"
+    # Closed loop, the first tracked frame exits where the recorded scores say (its crop is the same).
+    first = [_track(loaded, s, "dynamic")[1][0] for s in sequences]
+    expect = []
+    for r in records:
+        q = np.cumsum(r.scores[0])
+        hit = q >= mid.chosen.threshold
+        expect.append(2 + int(np.argmax(hit)) if hit.any() else 6)
+    assert first == expect
+
+
+def test_calibrate_command(setup, tmp_path, capsys):
+    from bdtrack.cli.main import main
+    from bdtrack.models.checkpoint import save_model
+
+    net, _, root = setup
+    weights = save_model(net, tmp_path / "w.safetensors", extra_metadata={"trained": "by a test"})
+    out = tmp_path / "cal.safetensors"
+    args = ["calibrate", str(weights), "--dataset", "uav123", "--root", str(root), "--out", str(out)]
+    assert main([*args, "--target-depth", "4", "--threads", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "2 sequences, 22 tracked frames of uav123 (open loop)" in text and "| full depth |" in text
+    _, _, meta = read_checkpoint(out)
+    record = json.loads(meta["calibration"])
+    assert record["mean_depth"] <= 4.0 and meta["trained"] == "by a test"
+    assert load_model(out).cfg.exit_threshold == pytest.approx(record["threshold"], abs=1e-12)
+    assert main([*args, "--target-depth", "1.5"]) == 1
+    assert "target mean depth 1.5 lies outside" in capsys.readouterr().err
