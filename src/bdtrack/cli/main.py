@@ -23,6 +23,7 @@ _COMMAND_MODULES = [
     "bdtrack.cli.eval",
     "bdtrack.cli.analyze",
     "bdtrack.cli.calibrate",
+    "bdtrack.cli.show",
     "bdtrack.cli.train",
     "bdtrack.cli.export_weights",
     "bdtrack.cli.export",
