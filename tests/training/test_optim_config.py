@@ -56,8 +56,11 @@ def test_amp_modes() -> None:
 
 def test_presets_are_packaged_copies() -> None:
     packaged = REPO / "src" / "bdtrack" / "configs"
-    presets = {"bdtrack_deit_tiny", "bdtrack_vit_tiny", "baseline_deit_tiny", "cpu_small"}
+    presets = {"bdtrack_deit_tiny", "bdtrack_vit_tiny", "baseline_deit_tiny", "cpu_small", "synth_bundled"}
     assert presets <= set(preset_names())
+    # The README names each of them as a preset (`NAME`), so each must be packaged.
+    readme = (REPO / "README.md").read_text()
+    assert all(f"`{name}`" in readme for name in presets)
     for path in packaged.glob("*.yaml"):
         assert path.read_text() == (REPO / "configs" / path.name).read_text(), path.name
     # Every run config in configs/ (packaged or not) loads: no unknown keys, sizes consistent.
