@@ -8,6 +8,11 @@ what this call did. Score them with ``bdtrack analyze``.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -82,6 +87,27 @@ def tracker_spec(args: argparse.Namespace):
     return TrackerSpec("bdtrack", "", args.weights, tuple(overrides), args.device, args.model, tuple(options))
 
 
+@contextlib.contextmanager
+def _sigterm_exits(out) -> Iterator[None]:
+    """SIGTERM (``timeout``, schedulers) unwinds like Ctrl-C: the runner ends its workers, finished
+    sequences stay in ``out``, and the exit status is 128 + SIGTERM."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    except SystemExit:
+        print(f"bdtrack eval: stopped by SIGTERM; finished sequences are kept in {out}", file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
@@ -111,18 +137,19 @@ def run(args: argparse.Namespace) -> int:
         sequences = shard(sequences, i, n)
         suffix = f"_shard{i}of{n}"
     out = Path(args.out) if args.out else Path("results") / (args.name or spec.label) / args.dataset
-    summary = evaluate(
-        sequences,
-        spec,
-        out,
-        dataset=args.dataset,
-        workers=args.workers,
-        threads=args.threads,
-        integer=args.int_results,
-        overwrite=args.overwrite,
-        progress=not args.no_progress,
-        isolate=args.isolate,
-    )
+    with _sigterm_exits(out):
+        summary = evaluate(
+            sequences,
+            spec,
+            out,
+            dataset=args.dataset,
+            workers=args.workers,
+            threads=args.threads,
+            integer=args.int_results,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+            isolate=args.isolate,
+        )
     record = {
         "command": "bdtrack eval",
         "dataset": args.dataset,

@@ -219,8 +219,40 @@ def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", intege
 
 _WORKER: dict = {}
 
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 
-def _worker_init(spec: TrackerSpec, threads: int, out_dir: str, integer: bool, log_level: int) -> None:
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ends this worker when the evaluating process dies, however it dies (SIGKILL included).
+
+    Linux: the kernel sends SIGKILL when the parent exits (``prctl(PR_SET_PDEATHSIG)``). Everywhere, and
+    also for the case where the parent died before that call or where the kernel ties the signal to the
+    thread that started the worker: a daemon thread that ends the process once its parent pid changes.
+    """
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import ctypes.util
+
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+            log.warning("prctl(PR_SET_PDEATHSIG) failed (errno %d); relying on the parent watchdog", ctypes.get_errno())
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)  # the evaluator is gone: nobody reads this worker's results
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def _worker_init(spec: TrackerSpec, threads: int, out_dir: str, integer: bool, log_level: int, parent_pid: int) -> None:
+    _die_with_parent(parent_pid)
     import cv2
     import torch
 
@@ -376,6 +408,14 @@ def _outcomes(
         yield run_sequence(tracker, job, out_dir, spec.kind, integer)
 
 
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """Ends the pool's processes now: ``shutdown`` alone would wait for the sequences in flight."""
+    # The executor keeps its processes in ``_processes`` (pid → Process); it has no public handle on them.
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
+
+
 CRASH_MESSAGE = (
     "the worker process died while tracking this sequence (a native crash in the tracker, or killed, "
     "e.g. out of memory); the other sequences went on"
@@ -389,7 +429,8 @@ def _pooled_outcomes(
     dies the suspects are known: alone in flight, the job fails; with others, each suspect is run again
     alone in a fresh pool and fails only if it kills its worker there too."""
     ctx = mp.get_context("spawn")  # no fork of a process that holds torch threads
-    init = (spec, threads or default_threads(n), str(out_dir), integer, logging.getLogger().getEffectiveLevel())
+    level = logging.getLogger().getEffectiveLevel()
+    init = (spec, threads or default_threads(n), str(out_dir), integer, level, os.getpid())
     queue, suspects = deque(jobs), deque()
     while queue or suspects:
         alone = not queue  # only suspects left: one at a time
@@ -398,6 +439,7 @@ def _pooled_outcomes(
         pool = ProcessPoolExecutor(width, mp_context=ctx, initializer=_worker_init, initargs=init)
         in_flight: dict[Future, Job] = {}
         crashed = False
+        aborted = True  # until the loop below ends normally: an interrupt, SIGTERM or close() ends the workers
         try:
             while (source or in_flight) and not crashed:
                 while source and len(in_flight) < width:
@@ -417,8 +459,11 @@ def _pooled_outcomes(
                         continue
                     del in_flight[future]
                     yield outcome
+            aborted = False
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            if aborted:
+                _terminate_workers(pool)
+            pool.shutdown(wait=not aborted, cancel_futures=True)
         lost = []
         for future, job in in_flight.items():
             if future.done() and not future.cancelled() and future.exception() is None:
