@@ -33,7 +33,7 @@ def test_broken_tree_lists_each_problem(tmp_path, capsys):
     assert check(["folder", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "1 sequences, 4 frames, 2 invalid rows" in out
-    assert "a: 3 frames for 4 boxes" in out and "0003.jpg in sequence a cannot be decoded" in out
+    assert "sequence a: 3 frames but 4 annotation rows" in out and "0003.jpg in sequence a cannot be decoded" in out
 
 
 def test_official_lengths_are_checked(tmp_path, capsys):
@@ -50,6 +50,27 @@ def test_annotation_errors_are_reported_not_raised(tmp_path, capsys):
     (tmp_path / "a/groundtruth.txt").write_text("1,2,3\n")
     assert check(["folder", str(tmp_path)]) == 1
     assert "groundtruth.txt:1: '1,2,3' has 3 values, expected 4" in capsys.readouterr().out
+
+
+def test_more_frames_than_rows_is_one_rule_in_check_train_and_eval(tmp_path, capsys):
+    from bdtrack.data.datasets import folder
+    from bdtrack.data.registry import DatasetLayoutError
+    from bdtrack.evaluation.runner import TrackerSpec, evaluate
+
+    write_rows(tmp_path / "a/groundtruth.txt", boxes(3))
+    write_rows(tmp_path / "b/groundtruth.txt", boxes(3))
+    for i in (1, 2, 3, 4):  # a has a fourth frame that is not annotated
+        write_jpg(tmp_path / "a" / f"{i:04d}.jpg", seed=i)
+        if i < 4:
+            write_jpg(tmp_path / "b" / f"{i:04d}.jpg", seed=i)
+    message = "sequence a: 4 frames but 3 annotation rows"
+    assert check(["folder", str(tmp_path)]) == 1
+    assert message in capsys.readouterr().out
+    with pytest.raises(DatasetLayoutError, match=message):
+        folder.load(tmp_path)
+    summary = evaluate(folder.load_benchmark(tmp_path), TrackerSpec("opencv", "kcf"), tmp_path / "res", progress=False)
+    assert {o.name: o.status for o in summary.outcomes} == {"a": "failed", "b": "done"}
+    assert message in summary.failed[0].error and not (tmp_path / "res" / "a.txt").exists()
 
 
 @pytest.mark.parametrize("name", sorted(all_datasets()))

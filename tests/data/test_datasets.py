@@ -231,7 +231,7 @@ def test_folder_frames_beside_annotation_and_count_mismatch(tmp_path: Path) -> N
     write_folder(tmp_path, names=("only",), img_dir=False)
     assert len(folder.load(tmp_path)[0]) == 24
     (tmp_path / "only" / "frame24.jpg").unlink()
-    with pytest.raises(DatasetLayoutError, match=r"23 frames in .* but 24 rows in .*groundtruth.txt"):
+    with pytest.raises(DatasetLayoutError, match=r"23 frames but 24 annotation rows.*rows in .*groundtruth"):
         folder.load(tmp_path)
     with pytest.raises(DatasetLayoutError, match=r"no <sequence>/groundtruth.txt under"):
         folder.load(tmp_path / "only")
@@ -246,9 +246,9 @@ def test_one_folder_adapter_serves_training_and_evaluation(tmp_path: Path) -> No
     (seq_dir / "attributes.txt").write_text("MB 1\nFM 0\n")
     (seq_dir / "img" / "frame25.jpg").write_bytes((seq_dir / "img" / "frame24.jpg").read_bytes())
     (seq,) = folder.load_benchmark(tmp_path)
-    assert len(seq) == 24 and seq.frames[-1].name == "frame24.jpg"  # the frame beyond the last row dropped
+    assert len(seq) == 25 and seq.frames[-1].name == "frame25.jpg"  # kept, for data check and eval to report
     assert not seq.visible[3] and seq.visible.sum() == 23 and seq.attributes == {"MB": True, "FM": False}
-    with pytest.raises(DatasetLayoutError, match=r"25 frames in .* but 24 rows"):
+    with pytest.raises(DatasetLayoutError, match=r"25 frames but 24 annotation rows"):
         folder.load(tmp_path)
     with pytest.raises(DatasetLayoutError, match=r"'bench' is not a list file"):
         folder.load_benchmark(tmp_path, "bench")

@@ -114,7 +114,7 @@ def test_sequences_that_cannot_start_are_reported(tmp_path, bench):
     seqs[1].frames = seqs[1].frames[:5]
     summary = evaluate(seqs, TrackerSpec("opencv", "kcf"), tmp_path / "res", progress=False)
     errors = {o.name: o.error for o in summary.failed}
-    assert "first ground-truth box" in errors["square_a"] and "5 frames but 20 boxes" in errors["square_b"]
+    assert "first ground-truth box" in errors["square_a"] and "5 frames but 20 annotation rows" in errors["square_b"]
 
 
 class RecordingTracker:

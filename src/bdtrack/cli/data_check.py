@@ -42,7 +42,7 @@ def check_tree(
 
     from bdtrack.data.annotations import AnnotationError
     from bdtrack.data.registry import CheckReport, DatasetLayoutError, get_dataset, resolve_root
-    from bdtrack.data.sequence import FrameReadError, read_frame
+    from bdtrack.data.sequence import FrameReadError, length_mismatch, read_frame
 
     spec = get_dataset(name)
     path = resolve_root(spec, root)
@@ -61,7 +61,7 @@ def check_tree(
         report.frames += len(seq.boxes)
         report.invalid_rows += seq.invalid_rows
         if len(seq.frames) != len(seq.boxes):
-            report.problems.append(f"{seq.name}: {len(seq.frames)} frames for {len(seq.boxes)} boxes")
+            report.problems.append(length_mismatch(seq.name, len(seq.frames), len(seq.boxes)))
         missing = [i for i, p in enumerate(seq.frames) if not p.is_file()]
         if missing:
             report.problems.append(f"{seq.name}: {len(missing)} frame files missing (first: {seq.frames[missing[0]]})")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 
 import cv2
 import numpy as np
@@ -58,6 +58,21 @@ class Sequence:
     def frame(self, index: int) -> np.ndarray:
         """Frame ``index`` (0-based) as BGR uint8."""
         return read_frame(self.frames[index], self.name)
+
+
+def escapes(name: str) -> bool:
+    """A sequence name that, joined to a folder, would leave it: empty, absolute, or with a ``..`` part."""
+    posix = PurePosixPath(name.replace("\\", "/"))
+    return not name.strip() or posix.is_absolute() or bool(PureWindowsPath(name).drive) or ".." in posix.parts
+
+
+def length_mismatch(name: str, frames: int, rows: int) -> str:
+    """The one message for a sequence whose frame count differs from its annotation rows (``data check``,
+    training and evaluation all refuse it; docs/data.md)."""
+    return (
+        f"sequence {name}: {frames} frames but {rows} annotation rows; they must match one to one "
+        "(annotate every frame, or move the unannotated frames out)"
+    )
 
 
 def valid_boxes(boxes: np.ndarray) -> np.ndarray:

@@ -143,6 +143,7 @@ def score_results(
         FileNotFoundError: a sequence has no result and ``allow_missing`` is False.
     """
     conv = get_convention(convention)
+    rf.check_names((s.name for s in sequences), result.folder)  # two sequences must not score one file
     usable = scoreable(sequences)
     if not usable:
         raise ValueError(

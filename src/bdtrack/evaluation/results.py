@@ -8,6 +8,11 @@ In a results folder of one tracker on one dataset:
 * ``<seq>_exit.txt``: BDTrack only, Transformer blocks run per frame (line 1, the init frame, is 0).
 * ``<seq>_fallback.txt``: OpenCV peers only, 1 where the tracker failed and the last good box was kept.
 
+A sequence name may hold ``/`` (a folder split's ``day/s1``): its files go in that subfolder, so that
+``day/s1`` and ``night/s1`` keep apart. A name that would leave the results folder (absolute, or with a
+``..`` part, as a hostile ``list.txt`` entry ``../../escape/victim``) is refused, as are two sequences
+with one name.
+
 ``<seq>.txt`` is written last, each file atomically, so a sequence is done exactly when ``<seq>.txt``
 and ``<seq>_time.txt`` exist. Readers accept commas, tabs or spaces, floats or integers, and also find
 pytracking's ``uav_<seq>.txt`` names.
@@ -15,31 +20,59 @@ pytracking's ``uav_<seq>.txt`` names.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from collections.abc import Sequence as Seq
 from pathlib import Path
 
 import numpy as np
 
 from bdtrack.data.annotations import read_boxes, write_boxes
+from bdtrack.data.sequence import escapes
 from bdtrack.utils.io import atomic_write_text
 
 RESULT_PREFIXES = ("", "uav_")
 
 
+def check_name(name: str, folder: Path | str = "the results folder") -> str:
+    """``name`` if its result files stay inside the results folder, else ValueError naming it."""
+    if escapes(name):
+        raise ValueError(
+            f"sequence name {name!r} would put its result files outside {str(folder)!r}; "
+            "a name must be a relative path without '..'"
+        )
+    return name
+
+
+def check_names(names: Iterable[str], folder: Path | str) -> None:
+    """Every name stays inside ``folder`` and no two name one result file (compared without case, as
+    case-insensitive file systems do)."""
+    seen: dict[str, str] = {}
+    for name in names:
+        check_name(name, folder)
+        key = name.casefold()
+        if key in seen:
+            both = repr(name) if seen[key] == name else f"{seen[key]!r} and {name!r}"
+            raise ValueError(
+                f"two sequences are named {both}: they would share one result file in {str(folder)!r}; give "
+                "each sequence its own name (a folder split can name sequences by their path, day/s1 and night/s1)"
+            )
+        seen[key] = name
+
+
 def box_file(folder: Path, name: str) -> Path:
-    return Path(folder) / f"{name}.txt"
+    return Path(folder) / f"{check_name(name, folder)}.txt"
 
 
 def time_file(folder: Path, name: str) -> Path:
-    return Path(folder) / f"{name}_time.txt"
+    return Path(folder) / f"{check_name(name, folder)}_time.txt"
 
 
 def exit_file(folder: Path, name: str) -> Path:
-    return Path(folder) / f"{name}_exit.txt"
+    return Path(folder) / f"{check_name(name, folder)}_exit.txt"
 
 
 def fallback_file(folder: Path, name: str) -> Path:
-    return Path(folder) / f"{name}_fallback.txt"
+    return Path(folder) / f"{check_name(name, folder)}_fallback.txt"
 
 
 def is_done(folder: Path, name: str) -> bool:
@@ -67,6 +100,7 @@ def write_sequence(
 
 def find_result(folder: Path, name: str) -> Path | None:
     """``<seq>.txt`` (or pytracking's ``uav_<seq>.txt``) in ``folder``, or None."""
+    check_name(name, folder)
     for prefix in RESULT_PREFIXES:
         path = Path(folder) / f"{prefix}{name}.txt"
         if path.is_file():

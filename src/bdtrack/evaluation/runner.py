@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
+from bdtrack.data.sequence import Sequence, length_mismatch, read_frame, valid_boxes
 from bdtrack.evaluation import results as rf
 
 log = logging.getLogger(__name__)
@@ -135,8 +135,8 @@ def make_job(seq: Sequence) -> Job:
     """The tracker's view of a sequence; raises ValueError when it cannot be run."""
     if len(seq.frames) == 0:
         raise ValueError(f"sequence {seq.name!r} has no frames")
-    if len(seq.frames) < len(seq.boxes):
-        raise ValueError(f"sequence {seq.name!r} has {len(seq.frames)} frames but {len(seq.boxes)} boxes")
+    if len(seq.frames) != len(seq.boxes):
+        raise ValueError(length_mismatch(seq.name, len(seq.frames), len(seq.boxes)))
     if not valid_boxes(seq.boxes[:1])[0]:
         raise ValueError(f"sequence {seq.name!r}: first ground-truth box {tuple(seq.boxes[0])} cannot start a track")
     return Job(seq.name, tuple(str(p) for p in seq.frames), tuple(float(v) for v in seq.boxes[0]))
@@ -360,6 +360,8 @@ def evaluate(
     if workers < 1:
         raise ValueError(f"workers is {workers}; at least 1 is needed")
     out_dir = Path(out_dir)
+    sequences = list(sequences)
+    rf.check_names((s.name for s in sequences), out_dir)  # before anything is written
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = RunSummary(spec.label, dataset, str(out_dir))
     jobs: list[Job] = []

@@ -16,9 +16,9 @@ for training and for evaluation:
 
 * training (:func:`load`): the number of frames must equal the number of annotation rows;
 * evaluation and ``bdtrack data check`` (:func:`load_benchmark`, registered by
-  :mod:`bdtrack.evaluation.benchmarks.folder`): frames beyond the last row are dropped and fewer frames
-  than rows are kept as they are, so that the check and the runner report the sequence instead of the
-  whole tree failing to load.
+  :mod:`bdtrack.evaluation.benchmarks.folder`): the frames are kept as they are, so that the check
+  reports a sequence whose frame count differs from its rows and the runner fails it, instead of the
+  whole tree failing to load. Nothing is dropped: the rule is the training one, one row per frame.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 from bdtrack.data.datasets.common import load_boxes, read_flags, read_name_list, split_file
 from bdtrack.data.frames import list_images, natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
-from bdtrack.data.sequence import Sequence
+from bdtrack.data.sequence import Sequence, escapes, length_mismatch
 
 ANNOTATION_NAMES = ("groundtruth.txt", "groundtruth_rect.txt")
 
@@ -59,14 +59,18 @@ def read_named_flags(path: Path) -> dict[str, bool]:
     return flags
 
 
-def load_sequence(seq_dir: Path, dataset: str = "folder", exact_length: bool = True) -> Sequence:
+def load_sequence(
+    seq_dir: Path, dataset: str = "folder", exact_length: bool = True, name: str | None = None
+) -> Sequence:
     """One sequence folder.
 
     Args:
         seq_dir: The folder.
         dataset: Dataset name recorded in the sequence.
+        name: Sequence name (default: the folder's name); a split file's ``day/s1`` keeps its path, so
+            that ``day/s1`` and ``night/s1`` get their own result files.
         exact_length: Raise when the frame count differs from the annotation's rows (training); else
-            drop frames beyond the last row and keep fewer frames as they are (evaluation).
+            keep every frame, so that ``data check`` and the runner report the sequence (evaluation).
     """
     gt = annotation_file(seq_dir)
     if gt is None:
@@ -74,16 +78,14 @@ def load_sequence(seq_dir: Path, dataset: str = "folder", exact_length: bool = T
     boxes = load_boxes(gt)
     frames = list_images(frame_dir(seq_dir))
     if exact_length and len(frames) != len(boxes):
-        raise DatasetLayoutError(
-            f"sequence {seq_dir.name}: {len(frames)} frames in {frame_dir(seq_dir)} but {len(boxes)} rows in {gt}; "
-            f"they must match one to one"
-        )
+        where = f"frames in {frame_dir(seq_dir)}, rows in {gt}"
+        raise DatasetLayoutError(f"{length_mismatch(name or seq_dir.name, len(frames), len(boxes))} ({where})")
     visible = None
     if (seq_dir / "absence.label").is_file():
         visible = read_flags(seq_dir / "absence.label", len(boxes), gt) == 0
     att = seq_dir / "attributes.txt"
     attributes = read_named_flags(att) if att.is_file() else {}
-    return Sequence(seq_dir.name, frames[: len(boxes)], boxes, visible=visible, attributes=attributes, dataset=dataset)
+    return Sequence(name or seq_dir.name, frames, boxes, visible=visible, attributes=attributes, dataset=dataset)
 
 
 def _names(root: Path, split: str) -> list[str]:
@@ -92,6 +94,12 @@ def _names(root: Path, split: str) -> list[str]:
         raise DatasetLayoutError(f"folder dataset split {split!r} is not a list file; leave it empty for all sequences")
     if path is not None:
         names = read_name_list(path)
+        outside = [n for n in names if escapes(n)]
+        if outside:
+            raise DatasetLayoutError(
+                f"{path} names {outside[0]!r}, which is not a folder under {root}: "
+                "names are relative paths without '..'"
+            )
         missing = [n for n in names if not (root / n).is_dir()]
         if missing:
             raise DatasetLayoutError(f"{path} names sequences missing under {root}: {', '.join(missing[:5])}")
@@ -107,13 +115,13 @@ def _names(root: Path, split: str) -> list[str]:
 def load(root: Path, split: str = "") -> list[Sequence]:
     """The sequences for training: each folder's frame count must equal its annotation's rows."""
     root = Path(root)
-    return [load_sequence(root / n) for n in _names(root, split)]
+    return [load_sequence(root / n, name=n) for n in _names(root, split)]
 
 
 def load_benchmark(root: Path, split: str = "") -> list[Sequence]:
     """The sequences for evaluation and ``data check``: frame counts are not enforced (see the module)."""
     root = Path(root)
-    return [load_sequence(root / n, exact_length=False) for n in _names(root, split)]
+    return [load_sequence(root / n, exact_length=False, name=n) for n in _names(root, split)]
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:
