@@ -93,6 +93,28 @@ def test_kill_between_checkpoints_redoes_the_lost_steps(straight: tuple, tmp_pat
     _assert_same(_final(tmp_path), ref)
 
 
+def test_resume_removes_interrupted_writes_and_a_run_without_checkpoint_starts_its_metrics_afresh(
+    straight: tuple, tmp_path: Path
+) -> None:
+    cfg, _, _ = straight
+    one = replace_train(cfg, epochs=1)
+    _run(one, tmp_path, stop_at=1)  # killed before its first checkpoint: one step record, no checkpoint
+    assert list_checkpoints(tmp_path) == []
+    assert [json.loads(r)["global_step"] for r in (tmp_path / "metrics.jsonl").read_text().splitlines()] == [1]
+    folder = tmp_path / "checkpoints"
+    folder.mkdir(exist_ok=True)
+    stale = [folder / f".{checkpoint_name(0, 1)}.0badc0de.tmp", tmp_path / ".metrics.jsonl.12345678.tmp"]
+    for path in stale:
+        path.write_bytes(b"cut short by a kill")
+    keep = folder / "notes.tmp"  # not one of our temporary names
+    keep.write_text("mine")
+    _run(one, tmp_path, resume="auto")
+    assert not any(p.exists() for p in stale) and keep.read_text() == "mine"
+    records = [json.loads(r) for r in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    steps = [r["global_step"] for r in records if r["type"] == "step"]
+    assert steps == list(range(1, cfg.steps_per_epoch + 1))  # the killed run's step 1 is not kept twice
+
+
 def test_training_checkpoint_is_a_model_file(straight: tuple) -> None:
     cfg, run_dir, ckpt = straight
     path = latest_checkpoint(run_dir)

@@ -31,6 +31,7 @@ from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.training import distributed as dist_utils
 from bdtrack.training.actor import BDTrackActor, TrainingModel
 from bdtrack.training.checkpoint import (
+    CHECKPOINT_DIR,
     ResumeError,
     latest_checkpoint,
     list_checkpoints,
@@ -42,7 +43,7 @@ from bdtrack.training.hooks import CheckpointHook, MetricsHook, truncate_metrics
 from bdtrack.training.loop import BatchSource, HookBase, Trainer
 from bdtrack.training.optim import autocast_dtype, build_optimizer, build_scaler, build_scheduler
 from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
-from bdtrack.utils.io import atomic_write_text
+from bdtrack.utils.io import atomic_write_text, remove_temporaries
 
 log = logging.getLogger(__name__)
 
@@ -267,11 +268,15 @@ def train_run(
         log.info("resuming %s at epoch %d step %d (global step %d)", ckpt_path, epoch, step_in_epoch, global_step)
 
     if info.is_main:
+        # A kill during a write leaves its temporary file (a checkpoint's is tens of MB): none is in use now.
+        stale = [*remove_temporaries(run_dir), *remove_temporaries(run_dir / CHECKPOINT_DIR)]
+        if stale:
+            log.info("removed %d temporary files of interrupted writes: %s", len(stale), [p.name for p in stale])
         write_run_files(run_dir, cfg, info, ckpt_path)
-        if ckpt is not None:
-            dropped = truncate_metrics(run_dir, global_step)
-            if dropped:
-                log.info("dropped %d metric records written after the checkpoint", dropped)
+        # Records after the checkpoint are of steps that run again; with no checkpoint, all of them.
+        dropped = truncate_metrics(run_dir, global_step if ckpt is not None else -1)
+        if dropped:
+            log.info("dropped %d metric records written after the checkpoint the run starts from", dropped)
     dist_utils.barrier()
 
     actor = BDTrackActor(
