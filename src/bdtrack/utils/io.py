@@ -15,7 +15,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-
 _TEMPORARY = re.compile(r"^\..+\.[0-9a-f]{8}\.tmp$")  # the names _temporary_beside makes
 
 
