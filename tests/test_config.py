@@ -32,3 +32,32 @@ def test_load_config_errors_name_the_key_and_the_file(tmp_path: Path) -> None:
     path.write_text("n_enf: 5\n")
     with pytest.raises(ConfigError, match="override 'n_enf' is not of the form key=value"):
         load_config(ModelConfig, path, ["n_enf"])
+
+
+def test_malformed_yaml_override_is_a_message() -> None:
+    from bdtrack.training.config import RunConfig, load_run_config
+
+    with pytest.raises(ConfigError, match=r"override 'data.datasets=\[\{name:': the value '\[\{name:' is not valid"):
+        load_run_config("cpu_small", ["data.datasets=[{name:"])
+    assert isinstance(load_run_config("cpu_small", ["train.lr=2e-4"]), RunConfig)
+
+
+@pytest.mark.parametrize("text", ["inf", "-inf", ".inf", "nan", ".nan", "1e999"])
+def test_numbers_must_be_finite(text: str) -> None:
+    from bdtrack.config import apply_overrides
+
+    with pytest.raises(ConfigError, match="search_factor must be a finite number, got "):
+        apply_overrides(TrackConfig, TrackConfig(), [f"search_factor={text}"])
+    assert apply_overrides(TrackConfig, TrackConfig(), ["search_factor=4.5"]).search_factor == 4.5
+
+
+def test_eval_with_an_infinite_override_is_refused_before_any_sequence(tmp_path: Path, capsys) -> None:
+    from tests.evaluation.eval_layouts import moving_square_benchmark
+
+    from bdtrack.cli.main import main
+
+    moving_square_benchmark(tmp_path / "bench", n=3)
+    argv = ["eval", "--dataset", "uav123", "--root", str(tmp_path / "bench"), "-o", "search_factor=inf"]
+    assert main([*argv, "--out", str(tmp_path / "res"), "--no-progress"]) == 1
+    assert "search_factor must be a finite number, got 'inf'" in capsys.readouterr().err
+    assert not (tmp_path / "res").exists()

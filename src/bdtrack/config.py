@@ -8,8 +8,10 @@ of the package uses them; the training configs extend the same machinery in ``bd
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import math
 import types
 import typing
 from pathlib import Path
@@ -224,14 +226,17 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
             return int(value)
         raise ConfigError(f"{where} must be an integer, got {value!r}")
     if hint is float:
+        number = None
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-        if isinstance(value, str):
-            try:
-                return float(value)
-            except ValueError:
-                pass
-        raise ConfigError(f"{where} must be a number, got {value!r}")
+            number = float(value)
+        elif isinstance(value, str):
+            with contextlib.suppress(ValueError):
+                number = float(value)
+        if number is None:
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        if not math.isfinite(number):
+            raise ConfigError(f"{where} must be a finite number, got {value!r}")
+        return number
     if hint is str:
         if isinstance(value, str):
             return value
@@ -266,9 +271,13 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-def _parse_scalar(text: str) -> Any:
+def _parse_scalar(text: str, item: str) -> Any:
     """Reads a command-line value with YAML rules (``4e-4`` is a number, ``[1,2]`` a list)."""
-    value = yaml.safe_load(text)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(f"override {item!r}: the value {text!r} is not valid YAML ({problem})") from None
     if isinstance(value, str):
         try:
             return float(value) if any(c in value for c in "eE.") else value
@@ -294,7 +303,7 @@ def apply_overrides(cls: type[T], base: T | dict[str, Any], overrides: list[str]
             if not isinstance(child, dict):
                 raise ConfigError(f"override {item!r}: {part!r} is not a section")
             node = child
-        node[parts[-1]] = _parse_scalar(text)
+        node[parts[-1]] = _parse_scalar(text, item)
     return from_dict(cls, data, where="config (after overrides)")
 
 

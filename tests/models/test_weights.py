@@ -271,3 +271,80 @@ def test_saved_models_are_readable_by_others(tmp_path, suffix):
     finally:
         os.umask(old)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
+
+
+# ---------------------------------------------------------------- files that must be refused with a message
+
+
+@pytest.mark.parametrize("suffix", [".pt", ".safetensors"])
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_non_finite_weights_are_refused(tmp_path, suffix, value):
+    net = build_model(tiny_model_config())
+    with torch.no_grad():
+        net.backbone.blocks[1].mlp.fc1.weight[0, 0] = value
+    path = save_model(net, tmp_path / f"diverged{suffix}")
+    with pytest.raises(CheckpointError, match=r"diverged.* NaN or infinite weights in 1 tensors \(backbone.blocks.1"):
+        load_model(path)
+
+
+def test_trusted_pickle_with_no_matching_keys_is_refused(tmp_path):
+    path = tmp_path / "other_net.pth.tar"
+    torch.save({"net": {"encoder.conv1.weight": torch.zeros(2, 2)}, "net_type": "Other"}, path)
+    with pytest.raises(CheckpointError, match=r"has none of the model's \d+ weights .*'encoder.conv1.weight'"):
+        load_model(path, model=tiny_model_config(), trust_pickle=True)
+
+
+@pytest.mark.parametrize(
+    ("payload", "message"),
+    [
+        ({"format": "bdtrack", "model_config": {}}, "says format 'bdtrack' but holds no state_dict"),
+        ({"format": "bdtrack", "state_dict": [1, 2]}, r"a state_dict that is not a dict of tensors \(list\)"),
+        ({"format": "bdtrack", "state_dict": {"a": "b"}}, r"not a dict of tensors \(dict\)"),
+        ({"format": "bdtrack", "state_dict": {}, "model_config": [3]}, "model_config is a list, not a mapping"),
+    ],
+)
+def test_bdtrack_pt_without_a_usable_state_dict(tmp_path, payload, message):
+    torch.save(payload, tmp_path / "broken.pt")
+    with pytest.raises(CheckpointError, match=rf"broken\.pt.*{message}"):
+        load_model(tmp_path / "broken.pt")
+
+
+def test_safetensors_with_bad_json_metadata_names_the_file(tmp_path):
+    from safetensors.torch import save_file
+
+    state = build_model(tiny_model_config()).state_dict()
+    save_file(state, str(tmp_path / "badmeta.safetensors"), metadata={"format": "bdtrack", "model_config": "{oops"})
+    with pytest.raises(CheckpointError, match=r"badmeta\.safetensors'?: its model_config metadata is not JSON"):
+        load_model(tmp_path / "badmeta.safetensors")
+
+
+def test_weights_may_name_a_run_folder(tmp_path):
+    from bdtrack.training.checkpoint import CHECKPOINT_DIR
+
+    run = tmp_path / "run"
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_model(run)
+    (run / CHECKPOINT_DIR).mkdir(parents=True)
+    with pytest.raises(CheckpointError, match=r"is a folder without a readable checkpoint in checkpoints/: pass"):
+        load_model(run)
+    from bdtrack.training.checkpoint import capture_rng, checkpoint_name, save_training_checkpoint
+
+    nets = [build_model(tiny_model_config()) for _ in range(2)]  # two draws: different weights
+    for step, net in enumerate(nets):
+        optimizer = torch.optim.SGD(net.parameters(), lr=0.1)
+        save_training_checkpoint(
+            run / CHECKPOINT_DIR / checkpoint_name(0, step + 1),
+            net=net,
+            run_config={},
+            optimizer=optimizer,
+            scheduler=torch.optim.lr_scheduler.LambdaLR(optimizer, lambda _: 1.0),
+            scaler=None,
+            epoch=0,
+            step_in_epoch=step + 1,
+            global_step=step + 1,
+            rng=capture_rng(),
+        )
+    assert not torch.equal(nets[0].box_head.conv5_size.weight, nets[1].box_head.conv5_size.weight)
+    loaded = load_model(run)  # the newest checkpoint of the run
+    for k, v in nets[1].state_dict().items():
+        assert torch.equal(loaded.state_dict()[k], v), k

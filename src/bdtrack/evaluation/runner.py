@@ -362,7 +362,6 @@ def evaluate(
     out_dir = Path(out_dir)
     sequences = list(sequences)
     rf.check_names((s.name for s in sequences), out_dir)  # before anything is written
-    out_dir.mkdir(parents=True, exist_ok=True)
     summary = RunSummary(spec.label, dataset, str(out_dir))
     jobs: list[Job] = []
     for seq in sequences:
@@ -378,8 +377,10 @@ def evaluate(
         log.info("%d sequences already have results in %s; skipped", len(summary.skipped), out_dir)
     jobs.sort(key=lambda j: -len(j.frames))  # longest first balances the workers
     start = time.perf_counter()
+    # Built here also to check the spec before any worker starts or any file is written.
+    tracker = build_tracker(spec) if jobs else None
+    out_dir.mkdir(parents=True, exist_ok=True)
     if jobs:
-        tracker = build_tracker(spec)  # also checks the spec before any worker starts
         pooled = isolate or workers > 1
         if pooled:
             tracker = None  # each worker builds its own; free this one (and its device memory)

@@ -102,9 +102,7 @@ def read_checkpoint(
     Our formats keep our key names. OSTrack/AVTrack files are read only with ``trust_pickle`` and come
     back with their own key names (see :func:`map_ostrack_keys`).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    path = resolve_weights(path)
     if path.suffix == ".safetensors":
         from safetensors import SafetensorError
         from safetensors.torch import load_file, safe_open
@@ -115,7 +113,16 @@ def read_checkpoint(
             state = load_file(str(path))
         except (SafetensorError, OSError, ValueError) as err:
             raise CheckpointError(f"checkpoint {str(path)!r} is not a readable safetensors file: {err}") from None
-        cfg = json.loads(meta["model_config"]) if "model_config" in meta else None
+        cfg = None
+        if "model_config" in meta:
+            try:
+                cfg = json.loads(meta["model_config"])
+            except json.JSONDecodeError as err:
+                raise CheckpointError(
+                    f"checkpoint {str(path)!r}: its model_config metadata is not JSON ({err})"
+                ) from None
+            if not isinstance(cfg, dict):
+                raise CheckpointError(f"checkpoint {str(path)!r}: its model_config metadata is not a JSON object")
         return state, cfg, meta
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
@@ -130,13 +137,56 @@ def read_checkpoint(
     if not isinstance(obj, dict):
         raise CheckpointError(f"checkpoint {str(path)!r} holds a {type(obj).__name__}, not a dict")
     if obj.get("format") in ("bdtrack", "bdtrack-train"):
+        state, cfg = obj.get("state_dict"), obj.get("model_config")
+        if not isinstance(state, dict) or not all(
+            isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+        ):
+            what = (
+                "no state_dict"
+                if state is None
+                else f"a state_dict that is not a dict of tensors ({type(state).__name__})"
+            )
+            raise CheckpointError(f"checkpoint {str(path)!r} says format {obj['format']!r} but holds {what}")
+        if cfg is not None and not isinstance(cfg, dict):
+            raise CheckpointError(
+                f"checkpoint {str(path)!r}: its model_config is a {type(cfg).__name__}, not a mapping"
+            )
         meta = {k: str(v) for k, v in obj.items() if isinstance(v, (str, int, float))}
-        return obj["state_dict"], obj.get("model_config"), meta
+        return state, cfg, meta
     if "net" in obj and isinstance(obj["net"], dict):
         return map_ostrack_keys(obj["net"]), None, {"format": "ostrack", "net_type": str(obj.get("net_type"))}
     if all(isinstance(v, torch.Tensor) for v in obj.values()):
         return obj, None, {"format": "state_dict"}
     raise CheckpointError(f"checkpoint {str(path)!r} has keys {sorted(obj)[:8]} and no model weights")
+
+
+def resolve_weights(path: str | Path) -> Path:
+    """A checkpoint file; a training run folder stands for its newest readable checkpoint."""
+    path = Path(path)
+    if path.is_dir():
+        from bdtrack.training.checkpoint import CHECKPOINT_DIR, latest_checkpoint
+
+        latest = latest_checkpoint(path)
+        if latest is None:
+            raise CheckpointError(
+                f"weights {str(path)!r} is a folder without a readable checkpoint in {CHECKPOINT_DIR}/: pass a "
+                ".safetensors or .pt file, or a training run folder that has checkpoints"
+            )
+        log.info("weights %s is a run folder: using its newest checkpoint %s", path, latest.name)
+        return latest
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    return path
+
+
+def check_finite(state: dict[str, torch.Tensor], path: str | Path) -> None:
+    """Refuses weights with NaN or infinite values (a diverged run): such a network tracks nothing."""
+    bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} has NaN or infinite weights in {len(bad)} tensors ({', '.join(bad[:4])}"
+            f"{' …' if len(bad) > 4 else ''}); it cannot track (a diverged training run?)"
+        )
 
 
 class _StandIn:
@@ -212,7 +262,8 @@ def config_from_checkpoint(
 def load_state(
     net: BDTrackNet, state: dict[str, torch.Tensor], path: str | Path, strict: bool = True
 ) -> tuple[list[str], list[str]]:
-    """Loads weights, raising a CheckpointError that lists wrong shapes and (when strict) missing keys."""
+    """Loads weights, raising a CheckpointError that lists wrong shapes and (when strict) missing keys,
+    or that says no key matched at all (not strict) or that the weights are not finite."""
     own = net.state_dict()
     wrong = [
         f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}"
@@ -232,6 +283,12 @@ def load_state(
             f"checkpoint {str(path)!r} does not match the model: missing {missing[:6]}"
             f"{' …' if len(missing) > 6 else ''}, unexpected {unexpected[:6]}{' …' if len(unexpected) > 6 else ''}"
         )
+    if not set(state) & set(own):
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} has none of the model's {len(own)} weights (its keys: "
+            f"{sorted(state)[:4]}{' …' if len(state) > 4 else ''}): loading it would leave the network untrained"
+        )
+    check_finite({k: v for k, v in state.items() if k in own}, path)
     cast = {k: v.to(own[k].dtype) if v.is_floating_point() else v for k, v in state.items() if k in own}
     net.load_state_dict(cast, strict=False)
     return missing, unexpected
@@ -246,8 +303,8 @@ def load_model(
     """Builds a network and loads ``weights`` into it.
 
     Args:
-        weights: A checkpoint; None takes the bundled model when the package has one, else an
-            untrained network (with a warning).
+        weights: A checkpoint, or a training run folder (its newest checkpoint); None takes the bundled
+            model when the package has one, else an untrained network (with a warning).
         model: Preset name or config used when the file carries no config.
         trust_pickle: Allow unpickling OSTrack/AVTrack ``.pth.tar`` files.
         config: An explicit config; the file's config must agree with it on the architecture.
@@ -259,6 +316,7 @@ def load_model(
         else:
             log.warning("no weights given and this package has no bundled model: the network is untrained")
             return build_model(requested or model_config(str(model)))
+    weights = resolve_weights(weights)
     state, cfg_dict, meta = read_checkpoint(weights, trust_pickle)
     if cfg_dict is None and requested is None:
         requested = model_config(str(model))
