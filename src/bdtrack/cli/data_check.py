@@ -2,9 +2,10 @@
 
 Works for every name in :func:`bdtrack.data.registry.all_datasets` (training sets and benchmarks). The
 generic part: the annotations parse, every sequence has as many frames as boxes, every frame file
-exists, the first and last frame of each sequence decode, invalid rows (NaN, w ≤ 0 or h ≤ 0) are
-counted. Then the dataset's own ``check`` (official lengths or counts) runs. Exit status 0 when no
-problem was found, 1 otherwise.
+exists, the first and last frame of each sequence decode (``--decode all``: every frame; a truncated
+JPEG counts as undecodable), sequence names are unique and stay inside a results folder, invalid rows
+(NaN, w ≤ 0 or h ≤ 0) are counted. Then the dataset's own ``check`` (official lengths or counts)
+runs. Every problem is reported, not only the first. Exit status 0 when no problem was found, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -41,18 +42,25 @@ def check_tree(
     from tqdm import tqdm
 
     from bdtrack.data.annotations import AnnotationError
-    from bdtrack.data.registry import CheckReport, DatasetLayoutError, get_dataset, resolve_root
+    from bdtrack.data.registry import CheckReport, DatasetLayoutError, collect_problems, get_dataset, resolve_root
     from bdtrack.data.sequence import FrameReadError, length_mismatch, read_frame
+    from bdtrack.evaluation.results import check_names
 
     spec = get_dataset(name)
     path = resolve_root(spec, root)
     split = split if split is not None else spec.splits[0]
     report = CheckReport(dataset=name, root=str(path))
     try:
-        sequences = spec.load(path, split)
+        with collect_problems() as unloadable:  # every sequence that cannot be loaded, not only the first
+            sequences = spec.load(path, split)
     except (DatasetLayoutError, AnnotationError, OSError, ValueError) as err:  # JSON, CSV errors are ValueErrors
         report.problems.append(f"cannot load: {err}")
         return report
+    report.problems.extend(f"cannot load a sequence: {problem}" for problem in unloadable)
+    try:
+        check_names((s.name for s in sequences), "--out")
+    except ValueError as err:
+        report.problems.append(str(err))
     if max_sequences > 0 and len(sequences) > max_sequences:
         report.notes.append(f"checked the first {max_sequences} of {len(sequences)} sequences")
         sequences = sequences[:max_sequences]

@@ -7,16 +7,50 @@ the config, the command line or ``$BDTRACK_DATA/<default_dir>``; never from a ge
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 from bdtrack.data.sequence import Sequence
 
 
 class DatasetLayoutError(ValueError):
     """A dataset tree that does not have the expected layout; the message names the path."""
+
+
+T = TypeVar("T")
+_COLLECTED: contextvars.ContextVar[list[str] | None] = contextvars.ContextVar("dataset_problems", default=None)
+
+
+@contextlib.contextmanager
+def collect_problems() -> Iterator[list[str]]:
+    """Within it, :func:`load_each` records a sequence that cannot be loaded and goes on with the others
+    (``bdtrack data check`` reports every broken sequence of a tree in one run); outside it, loading stops
+    at the first."""
+    problems: list[str] = []
+    token = _COLLECTED.set(problems)
+    try:
+        yield problems
+    finally:
+        _COLLECTED.reset(token)
+
+
+def load_each(items: Iterable[T], load_one: Callable[[T], Sequence]) -> list[Sequence]:
+    """``[load_one(item) for item in items]``, the loaders' loop over sequences (see :func:`collect_problems`)."""
+    problems = _COLLECTED.get()
+    sequences = []
+    for item in items:
+        try:
+            sequences.append(load_one(item))
+        except (ValueError, OSError) as err:  # layout, annotation and read errors; they name the file
+            if problems is None:
+                raise
+            problems.append(str(err))
+    return sequences
 
 
 @dataclass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath, PureWindowsPath
 
@@ -14,14 +15,61 @@ class FrameReadError(OSError):
 
 
 def read_frame(path: str | Path, sequence: str = "") -> np.ndarray:
-    """Reads an image as BGR uint8, or raises FrameReadError naming it."""
+    """Reads an image as BGR uint8, or raises FrameReadError naming it (also for a truncated JPEG, which
+    OpenCV decodes with its missing part grey)."""
     path = Path(path)
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    where = f" in sequence {sequence}" if sequence else ""
     if image is None:
-        where = f" in sequence {sequence}" if sequence else ""
         state = "does not exist" if not path.exists() else "cannot be decoded"
         raise FrameReadError(f"frame {path.name}{where} {state} ({path})")
+    if truncated_jpeg(path):
+        raise FrameReadError(
+            f"frame {path.name}{where} is a truncated JPEG: its image data has no end-of-image marker, and "
+            f"the missing part would decode grey ({path})"
+        )
     return image
+
+
+# A marker inside entropy-coded data: FF then anything but 00 (a stuffed data byte), FF (fill) or RST0-7.
+_SCAN_MARKER = re.compile(rb"\xff[^\x00\xff\xd0-\xd7]")
+_STANDALONE = {0x01, *range(0xD0, 0xD8)}  # markers without a length field
+
+
+def truncated_jpeg(path: str | Path) -> bool:
+    """A JPEG file that ends before its end-of-image marker (a cut-off download or copy), which OpenCV
+    decodes without an error, its missing part grey.
+
+    Walks the marker segments by their lengths and each scan's entropy-coded data up to the next marker
+    (a data ``FF`` is always followed by ``00``), so markers inside an EXIF thumbnail do not count and
+    data after the end marker (a camera's trailer) is allowed. Files that are not JPEG are False.
+    """
+    data = Path(path).read_bytes()
+    if data[:2] != b"\xff\xd8":
+        return False
+    pos, size = 2, len(data)
+    while pos < size:
+        if data[pos] != 0xFF:
+            return False  # not a marker where one must be: a damaged file that the decoder judges
+        while pos < size and data[pos] == 0xFF:  # fill bytes before a marker
+            pos += 1
+        if pos >= size:
+            return True
+        marker = data[pos]
+        pos += 1
+        if marker == 0xD9:
+            return False  # end of image
+        if marker in _STANDALONE:
+            continue
+        if pos + 2 > size:
+            return True
+        pos += int.from_bytes(data[pos : pos + 2], "big")
+        if marker == 0xDA:  # start of scan: entropy-coded data up to the next marker
+            found = _SCAN_MARKER.search(data, pos)
+            if found is None:
+                return True
+            pos = found.start()
+    return True
 
 
 @dataclass

@@ -29,7 +29,7 @@ import numpy as np
 
 from bdtrack.data.datasets.common import load_boxes, read_flags, read_name_list, split_file
 from bdtrack.data.frames import list_images, natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, load_each
 from bdtrack.data.sequence import Sequence, escapes, length_mismatch
 
 ANNOTATION_NAMES = ("groundtruth.txt", "groundtruth_rect.txt")
@@ -115,13 +115,13 @@ def _names(root: Path, split: str) -> list[str]:
 def load(root: Path, split: str = "") -> list[Sequence]:
     """The sequences for training: each folder's frame count must equal its annotation's rows."""
     root = Path(root)
-    return [load_sequence(root / n, name=n) for n in _names(root, split)]
+    return load_each(_names(root, split), lambda n: load_sequence(root / n, name=n))
 
 
 def load_benchmark(root: Path, split: str = "") -> list[Sequence]:
     """The sequences for evaluation and ``data check``: frame counts are not enforced (see the module)."""
     root = Path(root)
-    return [load_sequence(root / n, exact_length=False, name=n) for n in _names(root, split)]
+    return load_each(_names(root, split), lambda n: load_sequence(root / n, exact_length=False, name=n))
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:

@@ -29,7 +29,7 @@ from bdtrack.data.datasets.common import (
     split_file,
     unknown_split,
 )
-from bdtrack.data.registry import CheckReport, DatasetLayoutError
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, load_each
 from bdtrack.data.sequence import Sequence
 
 SPLITS = ("vottrain", "votval", "train", "val")
@@ -92,7 +92,7 @@ def load_sequence(folder: Path, name: str) -> Sequence:
 
 def load(root: Path, split: str = "vottrain") -> list[Sequence]:
     """The sequences of ``split`` under the GOT-10k root."""
-    return [load_sequence(folder, name) for folder, name in _select(Path(root), split or "vottrain")]
+    return load_each(_select(Path(root), split or "vottrain"), lambda entry: load_sequence(*entry))
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:

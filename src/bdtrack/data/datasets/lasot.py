@@ -27,7 +27,7 @@ from bdtrack.data.datasets.common import (
     unknown_split,
 )
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, load_each
 from bdtrack.data.sequence import Sequence
 
 SPLITS = ("train", "test", "all")
@@ -79,7 +79,7 @@ def load(root: Path, split: str = "train") -> list[Sequence]:
             f"{len(missing)} of the {len(names)} LaSOT {split!r} sequences are missing under {root} ({shown}); "
             f"expected <root>/<class>/<class>-<n>/. To train on what is there, pass split: all or a list file"
         )
-    return [load_sequence(root, n) for n in names]
+    return load_each(names, lambda n: load_sequence(root, n))
 
 
 def check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:

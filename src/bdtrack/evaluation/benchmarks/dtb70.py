@@ -16,7 +16,7 @@ from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import (
     check_official,
@@ -51,20 +51,14 @@ def load_dtb70(root: Path, split: str = "") -> list[Sequence]:
     )
     if not folders:
         raise DatasetLayoutError(f"dtb70: no <Seq>/groundtruth_rect.txt under {str(root)!r}")
-    sequences = []
-    for folder in folders:
+
+    def one(folder: Path) -> Sequence:
         att = root / "att" / f"{folder.name}.txt"
         attributes = read_flags(att, ATTRIBUTES, where="dtb70") if att.is_file() else {}
-        sequences.append(
-            make_sequence(
-                folder.name,
-                list_frames(folder / "img"),
-                read_boxes(folder / "groundtruth_rect.txt"),
-                "dtb70",
-                attributes,
-            )
-        )
-    return sequences
+        boxes = read_boxes(folder / "groundtruth_rect.txt")
+        return make_sequence(folder.name, list_frames(folder / "img"), boxes, "dtb70", attributes)
+
+    return load_each(folders, one)
 
 
 def _check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import read_boxes
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_column
 
@@ -31,8 +31,8 @@ def _load(root: Path, split: str) -> list[Sequence]:
     dataset = f"got10k_{split}"
     base = _split_dir(Path(root), split)
     names = [n.strip() for n in (base / "list.txt").read_text().splitlines() if n.strip()]
-    sequences = []
-    for name in names:
+
+    def one(name: str) -> Sequence:
         folder = base / name
         if not (folder / "groundtruth.txt").is_file():
             raise DatasetLayoutError(f"{dataset}: {str(folder / 'groundtruth.txt')!r} (listed in list.txt) is missing")
@@ -46,8 +46,9 @@ def _load(root: Path, split: str) -> list[Sequence]:
             flags = read_column(absence, dataset)
             if len(flags) == len(boxes):
                 visible = flags == 0
-        sequences.append(make_sequence(name, frames, boxes, dataset, visible=visible))
-    return sequences
+        return make_sequence(name, frames, boxes, dataset, visible=visible)
+
+    return load_each(names, one)
 
 
 def load_got10k_val(root: Path, split: str = "val") -> list[Sequence]:

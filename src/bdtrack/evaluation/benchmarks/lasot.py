@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import read_boxes
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import check_count, make_sequence, numbered_frames, read_column
 
@@ -49,17 +49,18 @@ def _flags(path: Path, n: int, name: str) -> np.ndarray:
 def load_lasot_test(root: Path, split: str = "test") -> list[Sequence]:
     root = Path(root)
     names = test_list(root)
-    sequences = []
-    for name in names:
-        folder = _folder(root, name)
-        if folder is None:
-            continue
+    found = [(name, folder) for name in names if (folder := _folder(root, name)) is not None]
+
+    def one(entry: tuple[str, Path]) -> Sequence:
+        name, folder = entry
         boxes = read_boxes(folder / "groundtruth.txt")
         n = len(boxes)
         hidden = _flags(folder / "full_occlusion.txt", n, name) | _flags(folder / "out_of_view.txt", n, name)
         frames = numbered_frames(folder / "img", 1, n, 8)
-        sequences.append(make_sequence(name, frames, boxes, "lasot_test", visible=~hidden))
-    if not sequences:
+        return make_sequence(name, frames, boxes, "lasot_test", visible=~hidden)
+
+    sequences = load_each(found, one)
+    if not found:
         raise DatasetLayoutError(
             f"lasot_test: none of the {len(names)} test sequences found under {str(root)!r} "
             "(expected <root>/<class>/<class>-<n>/groundtruth.txt)"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import (
     check_official,
@@ -69,17 +69,22 @@ def _annotations(folder: Path) -> list[tuple[str, Path]]:
 
 def load_otb100(root: Path, split: str = "") -> list[Sequence]:
     root = Path(root)
-    sequences = []
+    entries = []
     for folder in sorted((p for p in root.iterdir() if p.is_dir()), key=lambda p: natural_key(p.name)):
         image_dir = folder / "img" if (folder / "img").is_dir() else folder / "jpg"
-        for name, anno in _annotations(folder):
-            boxes = read_boxes(anno)
-            first, _ = OTB100_RANGES.get(name, (1, 0))
-            omit = INIT_OMIT.get(name, 0)
-            boxes = boxes[omit:]
-            frames = frames_by_number(image_dir, first + omit, len(boxes), 4)
-            sequences.append(make_sequence(name, frames, boxes, "otb100"))
-    if not sequences:
+        entries += [(name, anno, image_dir) for name, anno in _annotations(folder)]
+
+    def one(entry: tuple[str, Path, Path]) -> Sequence:
+        name, anno, image_dir = entry
+        boxes = read_boxes(anno)
+        first, _ = OTB100_RANGES.get(name, (1, 0))
+        omit = INIT_OMIT.get(name, 0)
+        boxes = boxes[omit:]
+        frames = frames_by_number(image_dir, first + omit, len(boxes), 4)
+        return make_sequence(name, frames, boxes, "otb100")
+
+    sequences = load_each(entries, one)
+    if not entries:
         raise DatasetLayoutError(f"otb100: no <Seq>/groundtruth_rect*.txt under {str(root)!r}")
     return sequences
 

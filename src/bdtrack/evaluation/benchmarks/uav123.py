@@ -26,7 +26,7 @@ from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import (
     check_official,
@@ -126,16 +126,17 @@ def _load(
     files = sorted((p for p in anno.glob("*.txt") if p.is_file()), key=lambda p: natural_key(p.stem))
     if not files:
         raise DatasetLayoutError(f"{dataset}: no annotation files <seq>.txt in {str(anno)!r}")
-    sequences = []
-    for path in files:
+
+    def one(path: Path) -> Sequence:
         name = path.stem
         boxes = read_boxes(path)
         folder, first, _ = table.get(name, (name, 1, 0))
         frames = numbered_frames(data / folder, first, len(boxes), 6)
         att_path = anno / "att" / f"{name}.txt"
         attributes = read_flags(att_path, ATTRIBUTES, EXTRA_ATTRIBUTES, dataset) if att_path.is_file() else {}
-        sequences.append(make_sequence(name, frames, boxes, dataset, attributes))
-    return sequences
+        return make_sequence(name, frames, boxes, dataset, attributes)
+
+    return load_each(files, one)
 
 
 def load_uav123(root: Path, split: str = "UAV123") -> list[Sequence]:

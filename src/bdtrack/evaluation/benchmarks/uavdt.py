@@ -20,7 +20,7 @@ from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import (
     check_official,
@@ -69,13 +69,14 @@ def load_uavdt(root: Path, split: str = "") -> list[Sequence]:
     files = sorted(anno.glob("*_gt.txt"), key=lambda p: natural_key(p.name))
     if not files:
         raise DatasetLayoutError(f"uavdt: no <S>_gt.txt annotation files in {str(anno)!r}")
-    sequences = []
-    for path in files:
+
+    def one(path: Path) -> Sequence:
         name = path.name[: -len("_gt.txt")]
         att_path = att / f"{name}_att.txt"
         attributes = _flags(att_path) if att_path.is_file() else {}
-        sequences.append(make_sequence(name, list_frames(images / name), read_boxes(path), "uavdt", attributes))
-    return sequences
+        return make_sequence(name, list_frames(images / name), read_boxes(path), "uavdt", attributes)
+
+    return load_each(files, one)
 
 
 def _check(root: Path, split: str, sequences: list[Sequence], report: CheckReport) -> None:

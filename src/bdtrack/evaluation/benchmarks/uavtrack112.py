@@ -16,7 +16,7 @@ from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_flags
 
@@ -31,14 +31,15 @@ def _load(root: Path, anno_dir: str, dataset: str) -> list[Sequence]:
     files = sorted(anno.glob("*.txt"), key=lambda p: natural_key(p.stem))
     if not files:
         raise DatasetLayoutError(f"{dataset}: no <seq>.txt annotation files in {str(anno)!r}")
-    sequences = []
-    for path in files:
+
+    def one(path: Path) -> Sequence:
         name = path.stem
         att = root / "att" / f"{name}.txt"
         attributes = read_flags(att, ATTRIBUTES, where=dataset) if att.is_file() else {}
         frames = list_frames(root / "data_seq" / name)
-        sequences.append(make_sequence(name, frames, read_boxes(path), dataset, attributes))
-    return sequences
+        return make_sequence(name, frames, read_boxes(path), dataset, attributes)
+
+    return load_each(files, one)
 
 
 def load_uavtrack112(root: Path, split: str = "") -> list[Sequence]:

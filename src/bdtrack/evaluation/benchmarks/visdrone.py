@@ -21,7 +21,7 @@ import numpy as np
 
 from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_flags
 
@@ -64,8 +64,8 @@ def _load(root: Path, split: str, year: int) -> list[Sequence]:
     seq_dirs = sorted((p for p in (base / "sequences").iterdir() if p.is_dir()), key=lambda p: natural_key(p.name))
     if not seq_dirs:
         raise DatasetLayoutError(f"{dataset}: no sequence folders in {str(base / 'sequences')!r}")
-    sequences = []
-    for folder in seq_dirs:
+
+    def one(folder: Path) -> Sequence:
         name = folder.name
         frames = list_frames(folder)
         anno = base / "annotations" / f"{name}.txt"
@@ -79,8 +79,9 @@ def _load(root: Path, split: str, year: int) -> list[Sequence]:
             raise DatasetLayoutError(f"{dataset}: sequence {name!r} has neither {anno} nor {init}")
         att = base / "attributes" / f"{name}_attr.txt"
         attributes = read_flags(att, ATTRIBUTES, where=dataset) if att.is_file() else {}
-        sequences.append(make_sequence(name, frames, boxes, dataset, attributes))
-    return sequences
+        return make_sequence(name, frames, boxes, dataset, attributes)
+
+    return load_each(seq_dirs, one)
 
 
 def load_visdrone2018(root: Path, split: str = "test") -> list[Sequence]:
