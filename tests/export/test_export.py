@@ -174,10 +174,41 @@ def test_trackervit_tracks_a_moving_patch_in_cv2_trackervit(exported):
         assert 0.2 <= tracker.getTrackingScore() <= 1.0
 
 
-def test_trackervit_needs_its_crop_sizes(tmp_path):
-    small = build_model(tiny_model_config())
-    with pytest.raises(ValueError, match="128/256 px crops"):
-        export_trackervit(small, tmp_path / "tv.onnx")
+def test_trackervit_file_of_a_smaller_model_decodes_to_the_models_boxes(tmp_path):
+    from bdtrack.models.head import decode_boxes
+
+    torch.manual_seed(0)
+    small = build_model(tiny_model_config(template_size=64, search_size=128)).eval()  # 8x8 maps
+    with torch.no_grad():
+        small.box_head.conv5_ctr.bias.fill_(2.0)  # scores above TrackerVit's 0.2 threshold
+    path = export_trackervit(small, tmp_path / "tv.onnx")
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        z = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+        x = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
+        ref = _torch(small, z, x, "full")
+        want = decode_boxes(*(torch.from_numpy(ref[k]) for k in ("score_map", "size_map", "offset_map")))[0]
+        # TrackerVit's crops at 128/256 px of the same region; pixel doubling makes the pooled crops exact.
+        big_z, big_x = (np.ascontiguousarray(a.repeat(2, 0).repeat(2, 1)[..., ::-1]) for a in (z, x))
+        dnn = cv2.dnn.readNet(str(path))
+        dnn.setInput(_opencv_blob(big_z), "template")
+        dnn.setInput(_opencv_blob(big_x), "search")
+        maps = [torch.from_numpy(np.asarray(m)) for m in dnn.forward(["output1", "output2", "output3"])]
+        assert [tuple(m.shape) for m in maps] == [(1, 1, 16, 16), (1, 2, 16, 16), (1, 2, 16, 16)]
+        torch.testing.assert_close(decode_boxes(*maps)[0], want, atol=1e-4, rtol=0)
+    params = cv2.TrackerVit_Params()
+    params.net = str(path)
+    tracker = cv2.TrackerVit.create(params)  # OpenCV itself runs it
+    clip = test_clip(3)
+    tracker.init(clip.frame(0), tuple(int(v) for v in clip.box(0)))
+    ok, box = tracker.update(clip.frame(1))
+    assert ok is True and len(box) == 4
+
+
+def test_trackervit_refuses_sizes_that_do_not_divide_its_blobs(tmp_path):
+    odd = build_model(tiny_model_config(template_size=48, search_size=96))
+    with pytest.raises(ValueError, match=r"feeds 128/256 px blobs .* 48/96 px and 6x6 maps, which do not divide"):
+        export_trackervit(odd, tmp_path / "tv.onnx")
 
 
 def test_export_folders_are_checked(exported, net, tmp_path):
@@ -198,6 +229,6 @@ def test_cli_exports_a_checkpoint(tmp_path, capsys):
     weights = save_model(build_model(tiny_model_config(n_enf=4)), tmp_path / "tiny.safetensors")
     assert main(["export", "onnx", str(weights), "--out", str(tmp_path / "out")]) == 0
     text = capsys.readouterr().out
-    assert "depth_6.onnx" in text and "n_enf=4" in text and "trackervit" not in text
+    assert "depth_6.onnx" in text and "n_enf=4" in text and "trackervit" in text  # 32/64 px fit TrackerVit too
     manifest = read_manifest(tmp_path / "out")
     assert manifest.model["n_enf"] == 4 and set(manifest.graphs) >= {"stem", "block_4", "block_5", "depth_4"}

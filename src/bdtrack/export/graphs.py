@@ -174,25 +174,69 @@ class FullGraph(_Graph):
         return self.maps(t)
 
 
+TRACKERVIT_TEMPLATE, TRACKERVIT_SEARCH, TRACKERVIT_MAP = 128, 256, 16  # fixed in OpenCV's TrackerVit
+
+
+def trackervit_scales(cfg) -> tuple[int, int, int] | None:
+    """(template pool, search pool, map upsampling) that fit a model into ``cv2.TrackerVit``'s fixed
+    128/256 px blobs and 16×16 maps, or None when its sizes do not divide them."""
+    sizes = (
+        (TRACKERVIT_TEMPLATE, cfg.template_size),
+        (TRACKERVIT_SEARCH, cfg.search_size),
+        (TRACKERVIT_MAP, cfg.feat_size),
+    )
+    if any(own > fixed or fixed % own for fixed, own in sizes):
+        return None
+    return tuple(fixed // own for fixed, own in sizes)  # type: ignore[return-value]
+
+
 class TrackerVitGraph(nn.Module):
     """Full depth in ``cv2.TrackerVit``'s interface: ``template`` (1,3,128,128) and ``search``
     (1,3,256,256) blobs (BGR, normalised by OpenCV) → ``output1`` score, ``output2`` size, ``output3``
-    offset maps. The BGR→RGB swap and OpenCV's per-position normalisation are folded into the weights."""
+    offset maps (16×16). The BGR→RGB swap and OpenCV's per-position normalisation are folded into the weights.
+
+    OpenCV fixes those sizes. A model with smaller crops that divide them (64/128 px, 8×8 maps) gets its
+    crops average-pooled from the blobs (the same image region: TrackerVit crops 2× and 4× the box side, as
+    the tracker's defaults) and its maps repeated to 16×16, the offsets rewritten so that each 16×16 cell
+    decodes to the model's position ((j + o₁₆)/16 = (i + o)/n with i = j·n/16). The results match the
+    model's own up to the crops' resampling and TrackerVit's 16×16 Hann window.
+    """
 
     def __init__(self, net: BDTrackNet) -> None:
         super().__init__()
         self.net = net
+        scales = trackervit_scales(net.cfg)
+        if scales is None:
+            c = net.cfg
+            raise ValueError(
+                f"cv2.TrackerVit feeds 128/256 px blobs and reads 16x16 maps; model {c.name!r} has "
+                f"{c.template_size}/{c.search_size} px and {c.feat_size}x{c.feat_size} maps, which do not divide them"
+            )
+        self.pool_z, self.pool_x, self.up = scales
         w, b = folded_patch_embedding(net, bgr_normalised=True)
         self.register_buffer("patch_weight", w, persistent=False)
         self.register_buffer("patch_bias", b, persistent=False)
+        j = torch.arange(TRACKERVIT_MAP, dtype=torch.float32) % self.up
+        phase = torch.stack([j.view(1, -1).expand(TRACKERVIT_MAP, -1), j.view(-1, 1).expand(-1, TRACKERVIT_MAP)])
+        self.register_buffer("phase", phase.unsqueeze(0), persistent=False)  # (1, 2 = x, y, 16, 16)
 
     def forward(self, template: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
         p = self.net.cfg.patch_size
         bb = self.net.backbone
+        if self.pool_z > 1:  # averaging commutes with OpenCV's per-channel normalisation: exact
+            template = F.avg_pool2d(template, self.pool_z)
+        if self.pool_x > 1:
+            search = F.avg_pool2d(search, self.pool_x)
         z = F.conv2d(template, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
         x = F.conv2d(search, self.patch_weight, self.patch_bias, stride=p).flatten(2).transpose(1, 2)
         t = torch.cat([z + bb.pos_embed_z, x + bb.pos_embed_x], dim=1)
         for b in range(self.net.cfg.depth):
             t = self.net.run_block(b, t)
         out = self.net.head(t)
-        return out["score_map"], out["size_map"], out["offset_map"]
+        score, size, offset = out["score_map"], out["size_map"], out["offset_map"]
+        if self.up > 1:
+            k = self.up
+            score = F.interpolate(score, scale_factor=k, mode="nearest")
+            size = F.interpolate(size, scale_factor=k, mode="nearest")
+            offset = k * F.interpolate(offset, scale_factor=k, mode="nearest") - self.phase
+        return score, size, offset

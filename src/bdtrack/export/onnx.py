@@ -22,6 +22,8 @@ from bdtrack.config import to_dict
 from bdtrack.export import require
 from bdtrack.export.graphs import (
     MAP_OUTPUTS,
+    TRACKERVIT_SEARCH,
+    TRACKERVIT_TEMPLATE,
     BlockGraph,
     DepthGraph,
     FullGraph,
@@ -29,6 +31,7 @@ from bdtrack.export.graphs import (
     StemGraph,
     TemplateGraph,
     TrackerVitGraph,
+    trackervit_scales,
 )
 from bdtrack.export.manifest import (
     GraphSpec,
@@ -104,9 +107,20 @@ def graph_plan(
         g = DepthGraph(net, k)
         plan.append((f"depth_{k}", g, (z_tokens, search), ["template_tokens", "search"], g.output_names(), (0, k)))
     plan.append(("full", FullGraph(net), (template, search), ["template", "search"], list(MAP_OUTPUTS), (0, cfg.depth)))
-    if _trackervit_compatible(net):
-        blob_z = torch.randn(1, 3, cfg.template_size, cfg.template_size)
-        blob_x = torch.randn(1, 3, cfg.search_size, cfg.search_size)
+    if trackervit_scales(cfg) is None:
+        log.warning(
+            "no %s: cv2.TrackerVit feeds 128/256 px blobs and reads 16x16 maps, which model %r's %d/%d px and "
+            "%dx%d maps do not divide (the other graphs are written)",
+            TRACKERVIT_FILE,
+            cfg.name,
+            cfg.template_size,
+            cfg.search_size,
+            cfg.feat_size,
+            cfg.feat_size,
+        )
+    else:
+        blob_z = torch.randn(1, 3, TRACKERVIT_TEMPLATE, TRACKERVIT_TEMPLATE)
+        blob_x = torch.randn(1, 3, TRACKERVIT_SEARCH, TRACKERVIT_SEARCH)
         plan.append(
             (
                 "trackervit",
@@ -118,12 +132,6 @@ def graph_plan(
             )
         )
     return plan
-
-
-def _trackervit_compatible(net: BDTrackNet) -> bool:
-    """cv2.TrackerVit hard-codes 128/256 px crops and 16×16 maps."""
-    c = net.cfg
-    return c.template_size == 128 and c.search_size == 256 and c.feat_size == 16
 
 
 _NOTES = {
@@ -256,15 +264,9 @@ def share_weights(folder: Path, files: list[str], data_file: str = WEIGHTS_FILE,
 
 def export_trackervit(net: BDTrackNet, path: str | Path, opset: int = OPSET) -> Path:
     """Only the ``cv2.TrackerVit`` ONNX file, at ``path``."""
-    if not _trackervit_compatible(net):
-        c = net.cfg
-        raise ValueError(
-            f"cv2.TrackerVit needs 128/256 px crops and 16x16 maps; model {c.name!r} has "
-            f"{c.template_size}/{c.search_size} px and {c.feat_size}x{c.feat_size}"
-        )
-    with _cpu_eval(net) as cpu_net:
-        blob_z = torch.randn(1, 3, 128, 128)
-        blob_x = torch.randn(1, 3, 256, 256)
+    with _cpu_eval(net) as cpu_net:  # TrackerVitGraph raises, saying why, for sizes cv2.TrackerVit cannot take
+        blob_z = torch.randn(1, 3, TRACKERVIT_TEMPLATE, TRACKERVIT_TEMPLATE)
+        blob_x = torch.randn(1, 3, TRACKERVIT_SEARCH, TRACKERVIT_SEARCH)
         export_graph(
             TrackerVitGraph(cpu_net).eval(),
             (blob_z, blob_x),
