@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
+from bdtrack.data.sequence import Sequence, length_mismatch, read_frame, valid_boxes
 from bdtrack.evaluation import results as rf
 
 log = logging.getLogger(__name__)
@@ -145,8 +145,8 @@ def make_job(seq: Sequence) -> Job:
     """The tracker's view of a sequence; raises ValueError when it cannot be run."""
     if len(seq.frames) == 0:
         raise ValueError(f"sequence {seq.name!r} has no frames")
-    if len(seq.frames) < len(seq.boxes):
-        raise ValueError(f"sequence {seq.name!r} has {len(seq.frames)} frames but {len(seq.boxes)} boxes")
+    if len(seq.frames) != len(seq.boxes):
+        raise ValueError(length_mismatch(seq.name, len(seq.frames), len(seq.boxes)))
     if not valid_boxes(seq.boxes[:1])[0]:
         raise ValueError(f"sequence {seq.name!r}: first ground-truth box {tuple(seq.boxes[0])} cannot start a track")
     return Job(seq.name, tuple(str(p) for p in seq.frames), tuple(float(v) for v in seq.boxes[0]))
@@ -229,8 +229,40 @@ def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", intege
 
 _WORKER: dict = {}
 
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 
-def _worker_init(spec: TrackerSpec, threads: int, out_dir: str, integer: bool, log_level: int) -> None:
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ends this worker when the evaluating process dies, however it dies (SIGKILL included).
+
+    Linux: the kernel sends SIGKILL when the parent exits (``prctl(PR_SET_PDEATHSIG)``). Everywhere, and
+    also for the case where the parent died before that call or where the kernel ties the signal to the
+    thread that started the worker: a daemon thread that ends the process once its parent pid changes.
+    """
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import ctypes.util
+
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+            log.warning("prctl(PR_SET_PDEATHSIG) failed (errno %d); relying on the parent watchdog", ctypes.get_errno())
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)  # the evaluator is gone: nobody reads this worker's results
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def _worker_init(spec: TrackerSpec, threads: int, out_dir: str, integer: bool, log_level: int, parent_pid: int) -> None:
+    _die_with_parent(parent_pid)
     import cv2
     import torch
 
@@ -338,7 +370,8 @@ def evaluate(
     if workers < 1:
         raise ValueError(f"workers is {workers}; at least 1 is needed")
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    sequences = list(sequences)
+    rf.check_names((s.name for s in sequences), out_dir)  # before anything is written
     summary = RunSummary(spec.label, dataset, str(out_dir))
     jobs: list[Job] = []
     for seq in sequences:
@@ -354,8 +387,10 @@ def evaluate(
         log.info("%d sequences already have results in %s; skipped", len(summary.skipped), out_dir)
     jobs.sort(key=lambda j: -len(j.frames))  # longest first balances the workers
     start = time.perf_counter()
+    # Built here also to check the spec before any worker starts or any file is written.
+    tracker = build_tracker(spec) if jobs else None
+    out_dir.mkdir(parents=True, exist_ok=True)
     if jobs:
-        tracker = build_tracker(spec)  # also checks the spec before any worker starts
         pooled = isolate or workers > 1
         if pooled:
             tracker = None  # each worker builds its own; free this one (and its device memory)
@@ -386,6 +421,14 @@ def _outcomes(
         yield run_sequence(tracker, job, out_dir, spec.kind, integer)
 
 
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """Ends the pool's processes now: ``shutdown`` alone would wait for the sequences in flight."""
+    # The executor keeps its processes in ``_processes`` (pid → Process); it has no public handle on them.
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
+
+
 CRASH_MESSAGE = (
     "the worker process died while tracking this sequence (a native crash in the tracker, or killed, "
     "e.g. out of memory); the other sequences went on"
@@ -399,7 +442,8 @@ def _pooled_outcomes(
     dies the suspects are known: alone in flight, the job fails; with others, each suspect is run again
     alone in a fresh pool and fails only if it kills its worker there too."""
     ctx = mp.get_context("spawn")  # no fork of a process that holds torch threads
-    init = (spec, threads or default_threads(n), str(out_dir), integer, logging.getLogger().getEffectiveLevel())
+    level = logging.getLogger().getEffectiveLevel()
+    init = (spec, threads or default_threads(n), str(out_dir), integer, level, os.getpid())
     queue, suspects = deque(jobs), deque()
     while queue or suspects:
         alone = not queue  # only suspects left: one at a time
@@ -408,6 +452,7 @@ def _pooled_outcomes(
         pool = ProcessPoolExecutor(width, mp_context=ctx, initializer=_worker_init, initargs=init)
         in_flight: dict[Future, Job] = {}
         crashed = False
+        aborted = True  # until the loop below ends normally: an interrupt, SIGTERM or close() ends the workers
         try:
             while (source or in_flight) and not crashed:
                 while source and len(in_flight) < width:
@@ -427,8 +472,11 @@ def _pooled_outcomes(
                         continue
                     del in_flight[future]
                     yield outcome
+            aborted = False
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            if aborted:
+                _terminate_workers(pool)
+            pool.shutdown(wait=not aborted, cancel_futures=True)
         lost = []
         for future, job in in_flight.items():
             if future.done() and not future.cancelled() and future.exception() is None:
