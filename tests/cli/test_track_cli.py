@@ -1,13 +1,24 @@
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+import torch
 from tests.conftest import tiny_model_config
 
 from bdtrack.cli.main import main
 from bdtrack.models import build_model
 from bdtrack.models.checkpoint import save_model
+from bdtrack.utils.threads import default_threads, resolve_threads
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -81,16 +92,19 @@ def test_track_folder_and_errors(tmp_path, tiny_weights, capsys):
     assert np.loadtxt(boxes, delimiter=",").shape == (3, 4)
 
     (folder / "11.jpg").write_bytes(b"broken")
-    assert main(["track", str(folder), "--init", "10,10,20,20", "--weights", str(tiny_weights), "--no-progress"]) == 1
+    cmd = ["track", str(folder), "--init", "10,10,20,20", "--weights", str(tiny_weights), "--no-progress"]
+    assert main([*cmd, "--boxes", str(boxes)]) == 1
     err = capsys.readouterr().err
     assert "frame 11.jpg" in err and "cannot be decoded" in err
+    assert np.loadtxt(boxes, delimiter=",").shape == (3, 4)  # the boxes before the broken frame are kept
 
     not_video = tmp_path / "notes.mp4"
     not_video.write_text("hello")
     assert main(["track", str(not_video), "--init", "1,1,5,5", "--weights", str(tiny_weights)]) == 1
     assert "cannot be opened" in capsys.readouterr().err
-    assert main(["track", str(folder), "--init", "1,1,0,5", "--weights", str(tiny_weights)]) == 1
-    assert "--init box (1, 1, 0, 5) has zero width" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as usage:
+        main(["track", str(folder), "--init", "1,1,0,5", "--weights", str(tiny_weights)])
+    assert usage.value.code == 2 and "argument --init: box (1, 1, 0, 5) has zero width" in capsys.readouterr().err
 
 
 def test_profile_json_reproduces_the_paper_ranges(capsys):
@@ -103,3 +117,141 @@ def test_profile_json_reproduces_the_paper_ranges(capsys):
     # Exact counting adds the attention matmuls: 12 blocks × 2 × 320² × 192 MACs.
     assert out["macs_full_G"] - out["macs_thop_full_G"] == pytest.approx(12 * 2 * 320 * 320 * 192 / 1e9, abs=0.01)
     assert [d["blocks"] for d in out["depths"]] == [7, 8, 9, 10, 11, 12]
+
+
+def _frame_folder(folder, n, size=(96, 64)):
+    folder.mkdir()
+    w, h = size
+    for i in range(n):
+        f = np.full((h, w, 3), 90, np.uint8)
+        x = 20 + (i % 40)
+        cv2.rectangle(f, (x, 20), (x + 16, 36), (0, 0, 255), -1)
+        cv2.imwrite(str(folder / f"{i:05d}.jpg"), f)
+    return folder
+
+
+def _rows_so_far(path):
+    """The box file as a reader finds it mid-run: whole lines of 4 finite numbers only."""
+    text = path.read_text() if path.exists() else ""
+    assert text == "" or text.endswith("\n"), f"partial line at the end of {text[-60:]!r}"
+    rows = [line.split(",") for line in text.splitlines()]
+    assert all(len(r) == 4 and all(np.isfinite(float(v)) for v in r) for r in rows)
+    return len(rows)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_track_writes_boxes_as_it_goes_and_stops_cleanly_on_a_signal(tmp_path, tiny_weights, sig):
+    frames = _frame_folder(tmp_path / "frames", 3000)
+    boxes, video = tmp_path / "boxes.txt", tmp_path / "out.mp4"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO / "src")}
+    cmd = [sys.executable, "-m", "bdtrack", "track", str(frames), "--init", "20,20,16,16", "--weights"]
+    cmd += [str(tiny_weights), "--threads", "1", "--boxes", str(boxes), "--out", str(video), "--no-progress"]
+    proc = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        seen = [0]
+        while seen[-1] < 20 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+            seen.append(_rows_so_far(boxes))
+        assert seen[-1] >= 20 and proc.poll() is None, proc.stderr.read() if proc.poll() is not None else seen
+        assert seen == sorted(seen)  # rows only ever added, each read whole
+        proc.send_signal(sig)  # the process this test started, by its pid
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 128 + sig, err
+    stopped = re.search(rf"stopped by {sig.name} after (\d+) frames", out)
+    assert stopped, out
+    n = int(stopped.group(1))
+    assert 20 <= n < 3000
+    rows = np.loadtxt(boxes, delimiter=",")
+    assert rows.shape == (n, 4)
+    np.testing.assert_allclose(rows[0], [20, 20, 16, 16])
+    cap = cv2.VideoCapture(str(video))  # closed properly: readable, every written frame in it
+    assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == n
+    cap.release()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--init", "1,2,3,4", "--max-frames", "-3"], "argument --max-frames: '-3' is negative"),
+        (["--init", "1,,2,3,4"], "argument --init: '1,,2,3,4' is not four numbers x,y,w,h"),
+        (["--init", "1,2,3,4,"], "argument --init: '1,2,3,4,' is not four numbers x,y,w,h"),
+        (["--init", "1,2,3,4", "--boxes", "{tmp}"], "argument --boxes: '{tmp}' is a folder; give a file name"),
+        (["--init", "1,2,3,4", "--out", "{tmp}/"], "argument --out: '{tmp}/' is a folder; give a file name"),
+        (["--init", "1,2,3,4", "--threads", "0"], "argument --threads: '0' is not a number of threads >= 1"),
+        (["--init", "1,2,3,4", "--exit-policy", "fixed:0"], "argument --exit-policy: 'fixed:0' is not one of"),
+        (["--init", "1,2,3,4", "--tracker", "opencv:foo"], "argument --tracker: 'opencv:foo' is not bdtrack or"),
+        (["--init", "@{tmp}/none.txt"], "argument --init: annotation file '{tmp}/none.txt' does not exist"),
+    ],
+)
+def test_track_refuses_bad_arguments_before_any_work(tmp_path, capsys, extra, message):
+    # The source and the weights do not exist: any work would fail on them first, with status 1.
+    argv = ["track", str(tmp_path / "missing.mp4"), "--weights", str(tmp_path / "missing.safetensors")]
+    with pytest.raises(SystemExit) as usage:
+        main(argv + [a.format(tmp=tmp_path) for a in extra])
+    assert usage.value.code == 2
+    assert message.format(tmp=tmp_path) in capsys.readouterr().err
+
+
+def test_track_refuses_network_options_for_an_opencv_tracker(tmp_path, capsys):
+    argv = ["track", str(tmp_path / "missing.mp4"), "--init", "1,2,3,4", "--tracker", "opencv:kcf"]
+    assert main([*argv, "--weights", "w.safetensors", "--backend", "openvino"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: bdtrack track")
+    assert "bdtrack track: error: --weights w.safetensors, --backend openvino given, but --tracker opencv:kcf" in err
+
+
+def test_track_init_from_a_box_file(tmp_path, tiny_weights, capsys):
+    clip = tmp_path / "clip.mp4"
+    _write_clip(clip, n=3)
+    gt = tmp_path / "groundtruth_rect.txt"
+    gt.write_text("30,40,20,20\n33,40,20,20\n36,40,20,20\n")  # a benchmark's ground truth: its first box
+    boxes = tmp_path / "boxes.txt"
+    argv = ["track", str(clip), "--init", f"@{gt}", "--weights", str(tiny_weights), "--threads", "1"]
+    assert main([*argv, "--boxes", str(boxes), "--no-progress"]) == 0
+    np.testing.assert_allclose(np.loadtxt(boxes, delimiter=",")[0], [30, 40, 20, 20])
+    gt.write_text("\n")
+    with pytest.raises(SystemExit) as usage:
+        main(argv)
+    assert usage.value.code == 2 and f"the file {str(gt)!r} holds no box" in capsys.readouterr().err
+
+
+def test_track_threads_sets_every_library(tmp_path, tiny_weights, capsys):
+    clip = tmp_path / "clip.mp4"
+    _write_clip(clip, n=3)
+    before = torch.get_num_threads(), cv2.getNumThreads()
+    try:
+        argv = ["track", str(clip), "--init", "30,40,20,20", "--weights", str(tiny_weights), "--no-progress"]
+        assert main([*argv, "--threads", "1"]) == 0
+        assert (torch.get_num_threads(), cv2.getNumThreads()) == (1, 1)
+        assert "(track() only, 1 threads)" in capsys.readouterr().out
+        assert main(argv) == 0  # default: auto
+        assert torch.get_num_threads() == default_threads()
+    finally:
+        torch.set_num_threads(before[0])
+        cv2.setNumThreads(before[1])
+
+
+@pytest.mark.parametrize("cores, workers, auto, every", [(1, 1, 1, 1), (2, 1, 1, 2), (16, 1, 4, 16), (16, 4, 2, 4)])
+def test_thread_defaults_leave_half_the_cores(monkeypatch, cores, workers, auto, every):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cores)))
+    assert resolve_threads("auto", workers) == default_threads(workers) == auto
+    assert resolve_threads("all", workers) == every
+    assert resolve_threads(3, workers) == 3
+
+
+def test_track_with_an_opencv_tracker(tmp_path, capsys):
+    clip = tmp_path / "clip.mp4"
+    _write_clip(clip, n=8)  # a red square moving 3 px per frame
+    boxes = tmp_path / "csrt.txt"
+    argv = ["track", str(clip), "--init", "30,40,21,21", "--tracker", "opencv:csrt", "--threads", "1"]
+    assert main([*argv, "--boxes", str(boxes), "--no-progress"]) == 0
+    rows = np.loadtxt(boxes, delimiter=",")
+    assert rows.shape == (8, 4)
+    assert abs(rows[-1, 0] - (30 + 3 * 7)) <= 3 and abs(rows[-1, 1] - 40) <= 3  # followed it
+    out = capsys.readouterr().out
+    assert "tracked 8 frames" in out and "with opencv:csrt" in out and "mean blocks" not in out

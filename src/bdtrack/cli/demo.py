@@ -11,22 +11,29 @@ import time
 from pathlib import Path
 
 from bdtrack.cli.data_synth import parse_size
-from bdtrack.cli.track import add_backend_arguments
+from bdtrack.cli.options import add_backend_arguments, add_command, add_device_argument, add_threads_argument
 
 PEERS = ("kcf", "csrt")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="track a generated UAV clip with the bundled model, beside KCF and CSRT")
+    p = add_command(
+        sub,
+        "demo",
+        help="track a generated UAV clip with the bundled model, beside KCF and CSRT",
+        description="Generate a synthetic UAV clip (no data, no network needed), track it with the bundled "
+        "model (dynamic and full depth) and OpenCV's KCF and CSRT, and write the boxes, success and "
+        "precision plots and an annotated video to --out.",
+        examples=["bdtrack demo", "bdtrack demo --frames 300 --seed 3 --out demo_3 --threads 1"],
+    )
     p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     p.add_argument("--weights", help="checkpoint to use instead of the bundled model")
     p.add_argument("--frames", type=int, default=150, help="clip length (default: 150)")
     p.add_argument("--seed", type=int, default=1, help="generator seed of the clip (test-split photographs; default 1)")
     p.add_argument("--size", type=parse_size, default="640x360", metavar="WxH", help="frame size (default: 640x360)")
-    p.add_argument("--device", default="cpu", help="device for BDTrack (default: cpu)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    add_device_argument(p, default="cpu")
+    add_threads_argument(p)
     add_backend_arguments(p)
-    p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
     p.set_defaults(func=run)
 
 
@@ -44,7 +51,6 @@ def _run_tracker(tracker, frames, init_box) -> tuple[list, list[int], list[float
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
-    import torch
 
     from bdtrack.config import TrackConfig
     from bdtrack.data.annotations import write_boxes
@@ -55,9 +61,10 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.models.checkpoint import BUNDLED_WEIGHTS, load_model
     from bdtrack.tracking import Tracker
     from bdtrack.tracking.video import VideoWriter, draw_result
+    from bdtrack.utils.threads import resolve_threads, set_threads
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    threads = resolve_threads(args.threads)
+    set_threads(threads)
     out = Path(args.out)
     w, h = args.size
     t0 = time.perf_counter()
@@ -80,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
             precision=args.precision,
             backend=args.backend,
             export_dir=args.export_dir,
+            threads=threads,
         )
         runs[f"BDTrack ({policy})"] = _run_tracker(tracker, clip.frames, gt[0])
     for name in PEERS:

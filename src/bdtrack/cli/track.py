@@ -1,57 +1,99 @@
-"""``bdtrack track SOURCE --init x,y,w,h``: follow a target through a video, a frame folder or a camera."""
+"""``bdtrack track SOURCE --init x,y,w,h``: follow a target through a video, a frame folder or a camera.
+
+Boxes are written as they come (one line per frame, ``--boxes``), so an undecodable frame, a camera
+stopped with Ctrl-C or a SIGTERM keeps every box so far; on SIGINT or SIGTERM the frame in progress
+finishes, the video is closed playable, and the command exits with 128 + the signal's number.
+"""
 
 from __future__ import annotations
 
 import argparse
 import time
 
-# bdtrack.tracking.engines_export.BACKENDS, spelled out here so that parsing does not import torch
-BACKENDS = ("torch", "onnxruntime", "openvino")
+from bdtrack.cli.options import (
+    UsageError,
+    add_backend_arguments,
+    add_command,
+    add_device_argument,
+    add_threads_argument,
+    exit_policy_value,
+    init_box,
+    non_negative_int,
+    output_file,
+    tracker_value,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("track", help="track one target through a video, a folder of frames or a camera")
+    p = add_command(
+        sub,
+        "track",
+        help="track one target through a video, a folder of frames or a camera",
+        description="Track one target from the box given for the first frame. Writes the boxes (one x,y,w,h "
+        "line per frame, as they come) and an annotated video; Ctrl-C or SIGTERM stops it cleanly, keeping "
+        "both. Pick the box with 'bdtrack pick SOURCE' when you do not know its pixels.",
+        examples=[
+            "bdtrack track video.mp4 --init 412,230,38,22 --out tracked.mp4 --boxes boxes.txt",
+            "bdtrack track frames/ --init @init.txt --tracker opencv:csrt --boxes csrt.txt",
+            "bdtrack track 0 --init 300,200,50,50 --threads 2        # camera 0, until Ctrl-C",
+        ],
+    )
     p.add_argument("source", help="video file, folder of frames, or camera index (0, 1, ...)")
-    p.add_argument("--init", required=True, metavar="X,Y,W,H", help="the target's box in the first frame, pixels")
+    p.add_argument(
+        "--init",
+        required=True,
+        type=init_box,
+        metavar="X,Y,W,H|@FILE",
+        help="the target's box in the first frame, in pixels, or @FILE: the first box of a box file "
+        "(as 'bdtrack pick --save' writes it)",
+    )
+    p.add_argument(
+        "--tracker",
+        default="bdtrack",
+        type=tracker_value,
+        help="bdtrack (default) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+    )
     p.add_argument(
         "--weights",
         help="checkpoint (.safetensors/.pt, or OSTrack .pth.tar with --trust-pickle); default: the bundled model",
     )
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
     p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
-    p.add_argument("--exit-policy", default="dynamic", help="dynamic, full or fixed:k (default: dynamic)")
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--out", help="write an annotated video here (.mp4)")
-    p.add_argument("--boxes", help="write one x,y,w,h line per frame here")
-    p.add_argument("--max-frames", type=int, default=0, help="stop after this many frames (0: all)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--exit-policy", default="dynamic", type=exit_policy_value, help="dynamic, full or fixed:k (default: dynamic)"
+    )
+    add_device_argument(p)
+    add_threads_argument(p)
     add_backend_arguments(p)
+    p.add_argument("--out", type=output_file, help="write an annotated video here (.mp4)")
+    p.add_argument("--boxes", type=output_file, help="write one x,y,w,h line per frame here, as they come")
+    p.add_argument("--max-frames", type=non_negative_int, default=0, help="stop after this many frames (0: all)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
-def add_backend_arguments(p: argparse.ArgumentParser) -> None:
-    """``--backend`` and ``--precision``, as ``Tracker.from_weights`` / ``from_net`` take them."""
-    p.add_argument(
-        "--backend",
-        default="torch",
-        choices=BACKENDS,
-        help="what runs the network (exported backends export it on first use and cache it; default: torch)",
-    )
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="fp32 or bf16 (default: fp32)")
+def check_tracker_options(args: argparse.Namespace) -> None:
+    """An OpenCV tracker has no network: refuses the options of one."""
+    if args.tracker == "bdtrack":
+        return
+    given = [f"--weights {args.weights}"] if args.weights else []
+    given += [f"--export-dir {args.export_dir}"] if args.export_dir else []
+    given += [f"--backend {args.backend}"] if args.backend != "torch" else []
+    given += [f"--precision {args.precision}"] if args.precision != "fp32" else []
+    if given:
+        raise UsageError(f"{', '.join(given)} given, but --tracker {args.tracker} has no network")
 
 
-def run(args: argparse.Namespace) -> int:
-    import numpy as np
-    from tqdm import tqdm
-
+def build(args: argparse.Namespace, threads: int):
+    """The tracker ``--tracker`` names, with its options."""
     from bdtrack.config import TrackConfig
-    from bdtrack.data.annotations import write_boxes
+    from bdtrack.evaluation.runner import TrackerSpec, build_tracker, parse_tracker
     from bdtrack.tracking import Tracker
-    from bdtrack.tracking.frames import parse_box
-    from bdtrack.tracking.video import FrameSource, VideoWriter, draw_result
 
-    init = parse_box(args.init, "--init")
-    tracker = Tracker.from_weights(
+    kind, name = parse_tracker(args.tracker)
+    if kind == "opencv":
+        return build_tracker(TrackerSpec(kind, name))
+    return Tracker.from_weights(
         args.weights,
         TrackConfig(exit_policy=args.exit_policy),
         model=args.model,
@@ -59,45 +101,68 @@ def run(args: argparse.Namespace) -> int:
         trust_pickle=args.trust_pickle,
         backend=args.backend,
         precision=args.precision,
+        export_dir=args.export_dir,
+        threads=threads,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    import contextlib
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from bdtrack.data.annotations import BoxWriter
+    from bdtrack.tracking.video import FrameSource, VideoWriter, draw_result
+    from bdtrack.utils.signals import stop_on_signals
+    from bdtrack.utils.threads import resolve_threads, set_threads
+
+    check_tracker_options(args)
+    threads = resolve_threads(args.threads)
+    set_threads(threads)
     source = FrameSource(args.source)
-    writer = VideoWriter(args.out, source.fps) if args.out else None
-    boxes, blocks, times = [], [], []
-    total = len(source) or None
-    if args.max_frames and total:
-        total = min(total, args.max_frames)
-    bar = tqdm(source, total=total, unit="frame", disable=args.no_progress, desc="track")
-    try:
+    opencv = args.tracker.startswith("opencv:")
+    blocks, times = [], []
+    n = 0
+    with contextlib.ExitStack() as stack:
+        stack.callback(source.close)
+        tracker = build(args, threads)
+        stop = stack.enter_context(stop_on_signals())
+        boxes = stack.enter_context(BoxWriter(args.boxes)) if args.boxes else None
+        writer = stack.enter_context(VideoWriter(args.out, source.fps)) if args.out else None
+        total = len(source) or None
+        if args.max_frames and total:
+            total = min(total, args.max_frames)
+        bar = stack.enter_context(tqdm(source, total=total, unit="frame", disable=args.no_progress, desc="track"))
         for i, (name, frame) in enumerate(bar):
-            if args.max_frames and i >= args.max_frames:
+            if stop or (args.max_frames and i >= args.max_frames):
                 break
             t0 = time.perf_counter()
             if i == 0:
-                tracker.initialize(frame, init, where=f"--init box on frame {name}")
-                box, score, layer = tuple(init), None, None
+                tracker.initialize(frame, args.init, where=f"--init box on frame {name}")
+                box, score, layer = tuple(args.init), None, None
             else:
                 res = tracker.track(frame)
-                box, score, layer = res.box, res.score, res.exit_layer
+                box, score, layer = res.box, res.score, None if opencv else res.exit_layer
                 blocks.append(layer)
             times.append(time.perf_counter() - t0)
-            boxes.append(box)
+            n += 1
+            if boxes:
+                boxes.write(box)
             if writer:
                 writer.write(draw_result(frame.copy(), box, score, layer))
             if i and i % 10 == 0:
                 bar.set_postfix(fps=f"{(len(times) - 1) / max(sum(times[1:]), 1e-9):.1f}")
-    finally:
-        bar.close()
-        source.close()
-        if writer:
-            writer.close()
-    if args.boxes:
-        write_boxes(args.boxes, np.asarray(boxes))
-    n = len(boxes)
     fps = (n - 1) / sum(times[1:]) if n > 1 else float("nan")
-    mean_blocks = float(np.mean(blocks)) if blocks else float("nan")
-    print(f"tracked {n} frames from {args.source}: {fps:.1f} FPS (track() only), mean blocks {mean_blocks:.2f}")
+    line = f"tracked {n} frames from {args.source} with {args.tracker}: {fps:.1f} FPS (track() only, {threads} threads)"
+    if not opencv:
+        line += f", mean blocks {float(np.mean(blocks)) if blocks else float('nan'):.2f}"
+    print(line)
     if args.boxes:
         print(f"boxes: {args.boxes}")
     if args.out:
         print(f"video: {args.out}")
+    if stop:
+        print(f"stopped by {stop.name} after {n} frames")
+        return 128 + stop.signum
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import re
 from pathlib import Path
 
@@ -54,3 +55,39 @@ def write_boxes(path: str | Path, boxes: np.ndarray, integer: bool = False, sep:
     """Writes boxes atomically; ``integer`` gives the truncated tab-separated pytracking format."""
     lines = [format_box(np.asarray(b, dtype=np.float64), integer, sep) for b in np.asarray(boxes).reshape(-1, 4)]
     atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+class BoxWriter:
+    """Writes boxes one line at a time as they come, so the file is valid at every moment.
+
+    Each box is one ``os.write`` of one whole line to an unbuffered file: a reader (or a run killed, even
+    by SIGKILL) finds complete lines only, every box written so far. The file is emptied on opening.
+    """
+
+    def __init__(self, path: str | Path, integer: bool = False, sep: str = ",") -> None:
+        self.path = Path(path)
+        self.integer = integer
+        self.sep = sep
+        self.count = 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+
+    def write(self, box: object) -> None:
+        if self._fd is None:
+            raise ValueError(f"box file {str(self.path)!r} is closed")
+        line = format_box(np.asarray(box, dtype=np.float64).reshape(4), self.integer, self.sep) + "\n"
+        data = line.encode("ascii")
+        while data:  # a regular file takes the whole line at once; the loop only guards a short write
+            data = data[os.write(self._fd, data) :]
+        self.count += 1
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> BoxWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

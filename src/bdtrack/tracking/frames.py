@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import cv2
 import numpy as np
@@ -76,10 +77,12 @@ def check_box(box: object, image_hw: tuple[int, int] | None = None, where: str =
 
 
 def parse_box(text: str, where: str = "--init") -> np.ndarray:
-    """Reads ``x,y,w,h`` (commas or spaces) from the command line."""
-    parts = [p for p in text.replace(",", " ").split() if p]
+    """Reads ``x,y,w,h`` (commas or spaces between the numbers, not both empty) from the command line."""
+    fields = re.split(r"\s*,\s*|\s+", text.strip())
     try:
-        values = [float(p) for p in parts]
+        if len(fields) != 4 or "" in fields:
+            raise ValueError
+        values = [float(p) for p in fields]
     except ValueError:
-        raise InvalidBoxError(f"{where} {text!r} is not four numbers x,y,w,h") from None
-    return check_box(values, None, f"{where} box")
+        raise InvalidBoxError(f"{where} {text!r} is not four numbers x,y,w,h".strip()) from None
+    return check_box(values, None, f"{where} box".strip())

@@ -75,9 +75,12 @@ class Tracker:
         precision: str = "fp32",
         backend: str = "torch",
         export_dir: str | Path | None = None,
+        threads: int | None = None,
     ) -> Tracker:
         """A tracker running ``net`` in ``backend``: ``torch``, or ``onnxruntime``/``openvino`` on an export
-        of it (written to ``export_dir``, or to the cache, on first use; see ``docs/deployment.md``)."""
+        of it (written to ``export_dir``, or to the cache, on first use; see ``docs/deployment.md``).
+        ``threads`` are the exported backend's inference threads (None: its default, all cores); PyTorch's
+        are per process (``bdtrack.utils.threads.set_threads``)."""
         config = config or TrackConfig()
         if backend == "torch":
             engine = TorchEngine(net, device, config.exit_policy, precision)
@@ -86,7 +89,7 @@ class Tracker:
 
             if torch.device(device).type != "cpu":
                 raise ValueError(f"backend {backend!r} runs on the CPU; device {device!r} was asked for")
-            engine = build_export_engine(net, backend, precision, config.exit_policy, export_dir)
+            engine = build_export_engine(net, backend, precision, config.exit_policy, export_dir, threads=threads)
         return cls(engine, config, net.cfg.template_size, net.cfg.search_size)
 
     @classmethod
@@ -101,17 +104,18 @@ class Tracker:
         trust_pickle: bool = False,
         backend: str = "torch",
         export_dir: str | Path | None = None,
+        threads: int | None = None,
     ) -> Tracker:
         """A tracker from a checkpoint file (our ``.safetensors``/``.pt``, or OSTrack-style with
-        ``trust_pickle``), or with the bundled model when ``weights`` is None; ``backend``, ``precision``
-        and ``export_dir`` as in :meth:`from_net`."""
+        ``trust_pickle``), or with the bundled model when ``weights`` is None; ``backend``, ``precision``,
+        ``export_dir`` and ``threads`` as in :meth:`from_net`."""
         from bdtrack.models.checkpoint import load_model
         from bdtrack.utils.env import resolve_device
 
         net = load_model(weights, model=model, trust_pickle=trust_pickle)
         if backend != "torch" and device == "auto":
             device = "cpu"
-        return cls.from_net(net, config, str(resolve_device(device)), precision, backend, export_dir)
+        return cls.from_net(net, config, str(resolve_device(device)), precision, backend, export_dir, threads)
 
     # ------------------------------------------------------------------ API
     @property

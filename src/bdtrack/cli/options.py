@@ -1,0 +1,179 @@
+"""What the subcommands share: flags that mean the same everywhere, argument types, and usage errors.
+
+Every subcommand is made by :func:`add_command`, with a description and at least one example. Argument
+values are checked when they are parsed (``type=`` functions below), before any work; what needs several
+arguments together raises :class:`UsageError`. Both end the command with exit status 2, as argparse does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+from pathlib import Path
+
+# bdtrack.tracking.engines_export.BACKENDS, spelled out here so that parsing does not import torch
+BACKENDS = ("torch", "onnxruntime", "openvino")
+PRECISIONS = ("fp32", "bf16")
+
+# Exit statuses of every command (also in ``bdtrack --help``).
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_STATUS_HELP = (
+    "exit status: 0 done; 1 failed while working (an unreadable file, a failed sequence); 2 usage error "
+    "(a bad argument, found before any work); 128+N stopped by signal N (130 Ctrl-C, 143 SIGTERM) after "
+    "writing what was done"
+)
+
+
+class UsageError(ValueError):
+    """Arguments that do not fit together, found before any work; the command exits with status 2."""
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Wraps the description's lines, and keeps indented lines (the examples) as they are."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        lines = []
+        for line in text.splitlines():
+            if line.startswith(" ") or not line:
+                lines.append(indent + line)
+            else:
+                lines.append(textwrap.fill(line, width, initial_indent=indent, subsequent_indent=indent))
+        return "\n".join(lines)
+
+
+def add_command(
+    sub: argparse._SubParsersAction, name: str, *, help: str, description: str, examples: list[str]
+) -> argparse.ArgumentParser:
+    """A subcommand parser whose ``--help`` shows ``description`` and the ``examples`` (command lines)."""
+    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples)
+    p = sub.add_parser(
+        name,
+        help=help,
+        description=description,
+        epilog=epilog,
+        formatter_class=_HelpFormatter,
+    )
+    p.set_defaults(command_parser=p)  # main() prints this command's usage with a UsageError
+    return p
+
+
+# ----------------------------------------------------------------------------------------------------
+# Argument types: each names the bad value, and argparse adds the flag.
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is negative; give 0 or more")
+    return value
+
+
+def positive_int(text: str) -> int:
+    value = non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
+
+
+def threads_value(text: str) -> int | str:
+    """``auto``, ``all`` or a number of threads >= 1."""
+    if text in ("auto", "all"):
+        return text
+    try:
+        return positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of threads >= 1, 'auto' or 'all'") from None
+
+
+def output_file(text: str) -> Path:
+    """A file to write: not an existing folder, not a name ending in a separator."""
+    path = Path(text)
+    if path.is_dir() or text.endswith(("/", "\\")):
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name")
+    if path.exists() and not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text!r} exists and is not a regular file")
+    return path
+
+
+def exit_policy_value(text: str) -> str:
+    """``dynamic``, ``full`` or ``fixed:k``."""
+    from bdtrack.config import parse_exit_policy
+
+    try:
+        parse_exit_policy(text, source="")
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err).strip()) from None
+    return text
+
+
+def tracker_value(text: str) -> str:
+    """``bdtrack`` or ``opencv:NAME`` (an OpenCV contrib tracker, :mod:`bdtrack.evaluation.peers`)."""
+    if text == "bdtrack":
+        return text
+    from bdtrack.evaluation.runner import parse_tracker
+
+    try:
+        kind, name = parse_tracker(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--tracker ")) from None
+    return f"{kind}:{name}"
+
+
+def init_box(text: str):
+    """``x,y,w,h`` in pixels, or ``@FILE``: the first box of a box file (``bdtrack pick --save``'s, or a
+    benchmark's ground truth)."""
+    from bdtrack.data.annotations import AnnotationError, read_boxes
+    from bdtrack.tracking.frames import InvalidBoxError, check_box, parse_box
+
+    try:
+        if not text.startswith("@"):
+            return parse_box(text, "")
+        path = text[1:]
+        boxes = read_boxes(path)
+        if len(boxes) == 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: the file {path!r} holds no box")
+        return check_box(boxes[0], None, f"first box of {path!r}")
+    except (InvalidBoxError, AnnotationError) as err:
+        raise argparse.ArgumentTypeError(str(err).strip()) from None
+
+
+# ----------------------------------------------------------------------------------------------------
+# Shared flags: one definition each.
+
+
+def add_device_argument(p: argparse.ArgumentParser, default: str = "auto") -> None:
+    p.add_argument(
+        "--device",
+        default=default,
+        help=f"where the PyTorch network runs: auto (CUDA when available, else CPU), cpu, cuda, cuda:1, ... "
+        f"(default: {default})",
+    )
+
+
+def add_threads_argument(p: argparse.ArgumentParser, default: str = "auto", per: str = "") -> None:
+    """``--threads``: CPU threads of PyTorch, ONNX Runtime, OpenVINO and OpenCV (:mod:`bdtrack.utils.threads`)."""
+    p.add_argument(
+        "--threads",
+        type=threads_value,
+        default=default,
+        metavar="N|auto|all",
+        help=f"CPU threads of PyTorch, ONNX Runtime, OpenVINO and OpenCV{per}: auto = half the usable cores, "
+        f"at most 4 (more threads than free cores slow PyTorch several times); all = every usable core "
+        f"(default: {default})",
+    )
+
+
+def add_backend_arguments(p: argparse.ArgumentParser, export_dir: bool = True) -> None:
+    """``--backend``, ``--precision`` (and ``--export-dir``), as ``Tracker.from_weights`` takes them."""
+    p.add_argument(
+        "--backend",
+        default="torch",
+        choices=BACKENDS,
+        help="what runs the network (exported backends export it on first use and cache it; default: torch)",
+    )
+    p.add_argument("--precision", default="fp32", choices=PRECISIONS, help="network precision (default: fp32)")
+    if export_dir:
+        p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
