@@ -1,7 +1,43 @@
-"""BDTrack: motion-blur robust Vision Transformers with dynamic early exit for real-time UAV tracking."""
+"""BDTrack: motion-blur robust Vision Transformers with dynamic early exit for real-time UAV tracking.
+
+``from bdtrack import Tracker`` is the Python entry point (README "Track"); ``evaluate`` runs a tracker over
+a benchmark as ``bdtrack eval`` does. The names load on first use, so that ``import bdtrack`` (and
+``bdtrack --help``) does not import torch.
+"""
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+# name → module that defines it
+_LAZY = {
+    "Tracker": "bdtrack.tracking.tracker",
+    "TrackResult": "bdtrack.tracking.tracker",
+    "TrackConfig": "bdtrack.config",
+    "TrackerSpec": "bdtrack.evaluation.runner",
+    "evaluate": "bdtrack.evaluation.runner",
+    "load_dataset": "bdtrack.data.registry",
+}
+
+__all__ = ["TrackConfig", "TrackResult", "Tracker", "TrackerSpec", "__version__", "evaluate", "load_dataset"]
+
+if TYPE_CHECKING:
+    from bdtrack.config import TrackConfig
+    from bdtrack.data.registry import load_dataset
+    from bdtrack.evaluation.runner import TrackerSpec, evaluate
+    from bdtrack.tracking.tracker import Tracker, TrackResult
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'bdtrack' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
