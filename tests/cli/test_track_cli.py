@@ -228,7 +228,7 @@ def test_track_threads_sets_every_library(tmp_path, tiny_weights, capsys):
         argv = ["track", str(clip), "--init", "30,40,20,20", "--weights", str(tiny_weights), "--no-progress"]
         assert main([*argv, "--threads", "1"]) == 0
         assert (torch.get_num_threads(), cv2.getNumThreads()) == (1, 1)
-        assert "(track() only, 1 threads)" in capsys.readouterr().out
+        assert "(track() only; threads: 1)" in capsys.readouterr().out
         assert main(argv) == 0  # default: auto
         assert torch.get_num_threads() == default_threads()
     finally:

@@ -293,14 +293,15 @@ def test_backend_and_precision_pass_through_to_from_weights():
         ]
     )
     from bdtrack.cli.eval import tracker_spec
+    from bdtrack.cli.options import UsageError
 
-    spec = tracker_spec(args)
-    assert dict(spec.options) == {"backend": "torch", "precision": "fp32"}
+    spec = tracker_spec(args, 1)
+    assert dict(spec.options) == {"backend": "torch", "precision": "fp32", "threads": 1}
     assert spec.track_overrides == ("exit_policy=full", "search_factor=4.5")
     with pytest.raises(ValueError, match="has no parameter\\(s\\) nonsense"):
         build_tracker(TrackerSpec(options=(("nonsense", 1),)))
-    with pytest.raises(ValueError, match="has no weights"):
-        tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]))
+    with pytest.raises(UsageError, match="--weights w given, but --tracker opencv:kcf has no network"):
+        tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]), 1)
 
 
 def _segfault_new_worker(known: set[int], stop) -> None:

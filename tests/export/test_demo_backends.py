@@ -32,7 +32,7 @@ def test_demo_refuses_an_unknown_backend(capsys):
 
 
 def test_the_cli_offers_the_backends_that_exist():
-    from bdtrack.cli.track import BACKENDS as CLI_BACKENDS
+    from bdtrack.cli.options import BACKENDS as CLI_BACKENDS
     from bdtrack.tracking.engines_export import BACKENDS
 
     assert CLI_BACKENDS == BACKENDS

@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 import re
 
+from bdtrack.cli.options import UsageError, add_command
+
 DATASET_LABELS = {
     "uav123": "UAV123",
     "uav123_10fps": "UAV123@10fps",
@@ -36,7 +38,18 @@ DATASET_LABELS = {
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from bdtrack.evaluation.metrics import CONVENTIONS, DEFAULT_CONVENTION
 
-    p = sub.add_parser("analyze", help="score result folders: paper-layout tables, attribute tables, plots")
+    p = add_command(
+        sub,
+        "analyze",
+        help="score result folders: paper-layout tables, attribute tables, plots",
+        description="Score the pytracking-style result files that 'bdtrack eval' (or another tracker) wrote "
+        "against each benchmark's ground truth: success AUC and precision per tracker, per-attribute tables, "
+        "success and precision plots, written to --out.",
+        examples=[
+            "bdtrack analyze results --dataset uav123 --root /data/UAV123 --out analysis",
+            "bdtrack analyze results/bdtrack results/opencv-csrt --dataset dtb70 --root /data/DTB70 --no-plots",
+        ],
+    )
     p.add_argument("results", nargs="+", help="results folders (one tracker's, several trackers', or flat)")
     p.add_argument("--dataset", action="append", required=True, help="benchmark name; repeat for several")
     p.add_argument("--root", action="append", default=[], help="dataset root, one per --dataset, in order")
@@ -69,14 +82,14 @@ def run(args: argparse.Namespace) -> int:
 
     datasets = list(dict.fromkeys(args.dataset))
     if len(datasets) != len(args.dataset):
-        raise ValueError(f"--dataset given twice: {args.dataset}")
+        raise UsageError(f"--dataset given twice: {args.dataset}")
     if args.root and len(args.root) != len(datasets):
-        raise ValueError(
+        raise UsageError(
             f"{len(args.root)} --root for {len(datasets)} --dataset; give one root per dataset "
             "in the same order, or none to use $BDTRACK_DATA"
         )
     if args.split and len(args.split) != len(datasets):
-        raise ValueError(f"{len(args.split)} --split for {len(datasets)} --dataset")
+        raise UsageError(f"{len(args.split)} --split for {len(datasets)} --dataset")
     conv = get_convention(args.convention)
     found = report.discover([Path(r) for r in args.results], datasets)
     if not found:
@@ -138,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         if args.cle_sequence:
             hits = [(s, q) for s in scores for q in s.sequences if q.name == args.cle_sequence]
             if not hits:
-                raise ValueError(f"--cle-sequence {args.cle_sequence!r} is in none of the scored results")
+                raise UsageError(f"--cle-sequence {args.cle_sequence!r} is in none of the scored results")
             d = hits[0][0].dataset
             errors = {s.tracker: q.center_error for s, q in hits if s.dataset == d}
             path = out / f"{_slug(d)}_cle_{_slug(args.cle_sequence)}.png"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import UsageError, add_command, add_export_dir_argument, add_threads_argument
+
 
 def _csv(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
@@ -20,13 +22,18 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "bench",
         help="speed of every backend x precision x exit policy on one clip, beside OpenCV KCF and CSRT",
         description="One run, one table: network ms and track() ms (median, p10-p90) and FPS for each "
         "backend, precision and exit policy on the same synthetic clip, the exit depths, OpenCV's KCF and "
         "CSRT, and the machine's measured matmul peak. Timings on a shared machine vary between runs: "
         "compare rows of one run.",
+        examples=[
+            "bdtrack bench",
+            "bdtrack bench --weights model.safetensors --backends openvino --precisions bf16 --threads 2 --json",
+        ],
     )
     p.add_argument(
         "--weights",
@@ -37,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, default=300, help="timed frames per configuration (default: 300)")
     p.add_argument("--warmup", type=int, default=30, help="untimed frames first (default: 30)")
     p.add_argument("--size", type=_size, default=(720, 1280), metavar="WxH", help="frame size (default: 1280x720)")
-    p.add_argument("--threads", type=int, default=0, help="threads for every backend (default: all cores)")
+    add_threads_argument(p, default="all", per=" for every backend")
     p.add_argument(
         "--backends",
         type=_csv,
@@ -65,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the openvino fixed:k row of every exit depth")
     p.add_argument("--no-opencv", action="store_true", help="skip KCF and CSRT")
-    p.add_argument("--export-dir", help="export folder to use (default: the cache)")
+    add_export_dir_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--out", help="also write the JSON result to this file")
     p.set_defaults(func=run)
@@ -79,17 +86,18 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.config import parse_exit_policy
     from bdtrack.export.bench import BenchConfig, format_table, run_bench
     from bdtrack.utils.io import atomic_write_text
+    from bdtrack.utils.threads import resolve_threads
 
     for backend in args.backends:
         if backend not in ("torch", "onnxruntime", "openvino"):
-            raise ValueError(f"--backends: {backend!r} is not one of torch, onnxruntime, openvino")
+            raise UsageError(f"--backends: {backend!r} is not one of torch, onnxruntime, openvino")
     for prec in args.precisions:
         if prec not in ("fp32", "bf16"):
-            raise ValueError(f"--precisions: {prec!r} is not one of fp32, bf16")
+            raise UsageError(f"--precisions: {prec!r} is not one of fp32, bf16")
     for policy in args.policies:
         parse_exit_policy(policy, source="--policies")
     if args.frames < 1 or args.warmup < 0:
-        raise ValueError(f"--frames {args.frames} must be >= 1 and --warmup {args.warmup} >= 0")
+        raise UsageError(f"--frames {args.frames} must be >= 1 and --warmup {args.warmup} >= 0")
     net = load_net(args.weights, args.model)
     weights = args.weights or f"random weights of {args.model} (seed 0)"
     if args.spread_gates:
@@ -101,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         frames=args.frames,
         warmup=args.warmup,
         size=args.size,
-        threads=args.threads,
+        threads=resolve_threads(args.threads),
         backends=args.backends,
         precisions=args.precisions,
         policies=args.policies,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from bdtrack.cli.options import add_command
+
 _ACTION_MODULES = [
     "bdtrack.cli.data_check",
     "bdtrack.cli.data_synth",
@@ -12,7 +14,13 @@ _ACTION_MODULES = [
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("data", help="dataset tools: check layouts, generate the synthetic benchmark")
+    parser = add_command(
+        sub,
+        "data",
+        help="dataset tools: check layouts, generate the synthetic benchmark",
+        description="Dataset tools. 'bdtrack data ACTION --help' shows each action's options.",
+        examples=["bdtrack data check uav123 /data/UAV123", "bdtrack data synth --out data/synth/test"],
+    )
     actions = parser.add_subparsers(dest="data_command", metavar="ACTION")
     for name in _ACTION_MODULES:
         importlib.import_module(name).add_parser(actions)

@@ -11,9 +11,22 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import add_command
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check", help="check a dataset tree against its expected layout and official lengths")
+    p = add_command(
+        sub,
+        "check",
+        help="check a dataset tree against its expected layout and official lengths",
+        description="Check a dataset tree before training or evaluation: the expected layout, the official "
+        "sequence lengths, annotation files, and that frames decode; every problem names its file and line.",
+        examples=[
+            "bdtrack data check uav123 /data/UAV123",
+            "bdtrack data check got10k /data/GOT-10k --split train --decode all",
+            "bdtrack data check --list",
+        ],
+    )
     p.add_argument("name", nargs="?", help="dataset name (uav123, dtb70, got10k, ...; --list lists them)")
     p.add_argument("root", nargs="?", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
     p.add_argument("--split", help="split or subset (default: the dataset's first)")

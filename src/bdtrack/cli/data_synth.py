@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import add_command
+
 
 def parse_size(text: str) -> tuple[int, int]:
     """``WIDTHxHEIGHT`` from the command line (an ``argparse`` type; ``bdtrack demo`` uses it too)."""
@@ -18,12 +20,17 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "synth",
         help="generate the synthetic UAV benchmark from photos that installed packages ship",
         description="Generate synthetic UAV tracking sequences in the UAV123 layout (anno/UAV123, "
         "data_seq/UAV123, meta.json). Complete sequences already in --out are skipped, so an interrupted "
         "run can be started again. See docs/synthetic.md.",
+        examples=[
+            "bdtrack data synth --out data/synth/test --split test --sequences 30 --frames 200 --workers 2",
+            "bdtrack data synth --out data/synth/train --split train --sequences 300 --photos extended",
+        ],
     )
     p.add_argument("--out", required=True, help="output folder (the benchmark root)")
     p.add_argument("--split", choices=("train", "test"), default="test", help="which split (default: test)")

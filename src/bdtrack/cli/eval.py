@@ -9,21 +9,47 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import (
+    UsageError,
+    add_backend_arguments,
+    add_command,
+    add_device_argument,
+    add_threads_argument,
+    check_network_options,
+    exit_policy_value,
+    positive_int,
+    tracker_value,
+)
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("eval", help="run a tracker over a benchmark and write pytracking-style result files")
+    p = add_command(
+        sub,
+        "eval",
+        help="run a tracker over a benchmark and write pytracking-style result files",
+        description="Run BDTrack or an OpenCV tracker once over every sequence of a benchmark (one-pass "
+        "evaluation) and write one result file per sequence to --out; finished sequences are kept when a "
+        "run is stopped and skipped when it is started again. Score them with 'bdtrack analyze'.",
+        examples=[
+            "bdtrack eval --dataset uav123 --root /data/UAV123 --weights model.safetensors --workers 4",
+            "bdtrack eval --dataset uav123 --root /data/UAV123 --tracker opencv:csrt --threads 1",
+        ],
+    )
     p.add_argument("--dataset", required=True, help="benchmark name (uav123, uav123_10fps, uavdt, dtb70, ...)")
     p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
     p.add_argument("--split", help="split or subset (default: the benchmark's first)")
     p.add_argument(
         "--tracker",
         default="bdtrack",
+        type=tracker_value,
         help="bdtrack (default) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
     )
     p.add_argument("--weights", help="BDTrack checkpoint (default: the bundled model, else an untrained network)")
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
     p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
-    p.add_argument("--exit-policy", default="dynamic", help="dynamic (default), full or fixed:k")
+    p.add_argument(
+        "--exit-policy", default="dynamic", type=exit_policy_value, help="dynamic, full or fixed:k (default: dynamic)"
+    )
     p.add_argument(
         "-o",
         "--override",
@@ -32,12 +58,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="TrackConfig override, e.g. -o search_factor=4.5 (repeatable)",
     )
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--precision", help="network precision, passed to Tracker.from_weights (fp32, bf16, ...)")
-    p.add_argument("--backend", help="inference backend, passed to Tracker.from_weights when this build has one")
-    p.add_argument("--export-dir", help="where an exported backend keeps its files (passed to Tracker.from_weights)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes, each with its own tracker (default 1)")
-    p.add_argument("--threads", type=int, help="torch/OpenCV threads per worker (default: cores / workers)")
+    add_device_argument(p)
+    add_backend_arguments(p)
+    p.add_argument(
+        "--workers", type=positive_int, default=1, help="worker processes, each with its own tracker (default 1)"
+    )
+    add_threads_argument(p, per=" in each worker (auto and all share the cores among the workers)")
     p.add_argument(
         "--isolate",
         action="store_true",
@@ -58,24 +84,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def tracker_spec(args: argparse.Namespace):
-    from bdtrack.evaluation.runner import TrackerSpec, from_weights_options, parse_tracker
+def tracker_spec(args: argparse.Namespace, threads: int):
+    from bdtrack.evaluation.runner import TrackerSpec, parse_tracker
 
+    check_network_options(args)
     kind, name = parse_tracker(args.tracker)
     if kind == "opencv":
-        if args.weights:
-            raise ValueError(f"--weights {args.weights!r} given, but --tracker {args.tracker} has no weights")
         return TrackerSpec(kind, name)
-    accepted = from_weights_options()
-    options = []
-    for key in ("precision", "backend", "export_dir"):
-        value = getattr(args, key)
-        if value is None:
-            continue
-        if key not in accepted:
-            flag = "--" + key.replace("_", "-")
-            raise ValueError(f"{flag} {value!r}: Tracker.from_weights of this build takes no {key!r} argument")
-        options.append((key, value))
+    options: list[tuple[str, object]] = [("precision", args.precision), ("backend", args.backend)]
+    if args.export_dir:
+        options.append(("export_dir", args.export_dir))
+    options.append(("threads", threads))  # ONNX Runtime's and OpenVINO's; PyTorch's are set per worker process
     if args.trust_pickle:
         options.append(("trust_pickle", True))
     overrides = (f"exit_policy={args.exit_policy}", *args.override)
@@ -91,10 +110,10 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.evaluation.runner import evaluate, parse_shard, shard
     from bdtrack.utils.env import environment_info
     from bdtrack.utils.io import atomic_write_text
+    from bdtrack.utils.threads import resolve_threads
 
-    if args.workers < 1:
-        raise ValueError(f"--workers {args.workers} must be at least 1")
-    spec = tracker_spec(args)
+    threads = resolve_threads(args.threads, args.workers)
+    spec = tracker_spec(args, threads)
     dataset = get_dataset(args.dataset)
     root = resolve_root(dataset, args.root)
     split = args.split if args.split is not None else dataset.splits[0]
@@ -103,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         wanted = [s.strip() for s in args.sequences.split(",") if s.strip()]
         unknown = sorted(set(wanted) - {s.name for s in sequences})
         if unknown:
-            raise ValueError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
+            raise UsageError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
         sequences = [s for s in sequences if s.name in set(wanted)]
     suffix = ""
     if args.shard:
@@ -117,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         out,
         dataset=args.dataset,
         workers=args.workers,
-        threads=args.threads,
+        threads=threads,
         integer=args.int_results,
         overwrite=args.overwrite,
         progress=not args.no_progress,
@@ -132,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         "tracker_spec": to_dict(spec),
         "int_results": args.int_results,
         "workers": args.workers,
+        "threads": threads,
         "isolate": args.isolate,
         "environment": environment_info(),
         **summary.as_dict(),

@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import add_command
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "export",
         help="write the network as ONNX or OpenVINO graphs (stages, per-depth graphs, full depth, cv2.TrackerVit)",
         description="Writes the stem, every gated block, the head, one graph per exit depth, a full-depth "
         "graph and the cv2.TrackerVit ONNX file, with manifest.json (see docs/deployment.md).",
+        examples=[
+            "bdtrack export onnx model.safetensors --out export_onnx/",
+            "bdtrack export openvino none --out export_ov/      # random weights, for speed only",
+        ],
     )
     p.add_argument("format", choices=("onnx", "openvino"), help="file format of the graphs")
     p.add_argument(

@@ -4,9 +4,21 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import add_command
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export-weights", help="weights for tracking from a training run or checkpoint")
+    p = add_command(
+        sub,
+        "export-weights",
+        help="weights for tracking from a training run or checkpoint",
+        description="Write the weights and the model config of a training run's newest checkpoint (or of a "
+        "checkpoint file) to one file for tracking, without the optimiser state.",
+        examples=[
+            "bdtrack export-weights runs/bdtrack_deit model.safetensors",
+            "bdtrack export-weights runs/bdtrack_deit/checkpoints/ckpt_0300_000000.pt model_fp16.safetensors --half",
+        ],
+    )
     p.add_argument("source", metavar="RUN_OR_CKPT", help="run folder (its newest checkpoint) or a checkpoint file")
     p.add_argument("out", help="output file, .safetensors (recommended) or .pt")
     p.add_argument("--half", action="store_true", help="store float16 tensors (half the size; loads as float32)")

@@ -144,12 +144,12 @@ def init_box(text: str):
 # Shared flags: one definition each.
 
 
-def add_device_argument(p: argparse.ArgumentParser, default: str = "auto") -> None:
+def add_device_argument(p: argparse.ArgumentParser, default: str | None = "auto", default_text: str = "") -> None:
     p.add_argument(
         "--device",
         default=default,
-        help=f"where the PyTorch network runs: auto (CUDA when available, else CPU), cpu, cuda, cuda:1, ... "
-        f"(default: {default})",
+        help="where the PyTorch network runs: auto (CUDA when available, else CPU), cpu, cuda, cuda:1, ... "
+        f"(default: {default_text or default})",
     )
 
 
@@ -166,7 +166,7 @@ def add_threads_argument(p: argparse.ArgumentParser, default: str = "auto", per:
     )
 
 
-def add_backend_arguments(p: argparse.ArgumentParser, export_dir: bool = True) -> None:
+def add_backend_arguments(p: argparse.ArgumentParser) -> None:
     """``--backend``, ``--precision`` (and ``--export-dir``), as ``Tracker.from_weights`` takes them."""
     p.add_argument(
         "--backend",
@@ -175,5 +175,20 @@ def add_backend_arguments(p: argparse.ArgumentParser, export_dir: bool = True) -
         help="what runs the network (exported backends export it on first use and cache it; default: torch)",
     )
     p.add_argument("--precision", default="fp32", choices=PRECISIONS, help="network precision (default: fp32)")
-    if export_dir:
-        p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
+    add_export_dir_argument(p)
+
+
+def add_export_dir_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
+
+
+def check_network_options(args: argparse.Namespace) -> None:
+    """An OpenCV tracker (``--tracker opencv:NAME``) has no network: refuses the options of one."""
+    if args.tracker == "bdtrack":
+        return
+    given = [f"--weights {args.weights}"] if args.weights else []
+    given += [f"--export-dir {args.export_dir}"] if args.export_dir else []
+    given += [f"--backend {args.backend}"] if args.backend != "torch" else []
+    given += [f"--precision {args.precision}"] if args.precision != "fp32" else []
+    if given:
+        raise UsageError(f"{', '.join(given)} given, but --tracker {args.tracker} has no network")

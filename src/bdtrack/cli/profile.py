@@ -5,13 +5,22 @@ from __future__ import annotations
 import argparse
 import json
 
+from bdtrack.cli.options import add_command, add_device_argument, add_threads_argument
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("profile", help="params, MACs and CPU latency at every exit depth")
+    p = add_command(
+        sub,
+        "profile",
+        help="params, MACs and CPU latency at every exit depth",
+        description="Count the parameters and multiply-accumulates of the network at every exit depth "
+        "(exactly, and as thop counts them, the paper's convention) and time one network call per depth.",
+        examples=["bdtrack profile", "bdtrack profile --json --no-latency", "bdtrack profile --threads 1 --runs 50"],
+    )
     p.add_argument("--model", default="bdtrack_deit_tiny", help="model preset (default: bdtrack_deit_tiny)")
     p.add_argument("--weights", help="checkpoint to profile instead of a fresh network of --model")
-    p.add_argument("--device", default="cpu", help="device for the latency runs (default: cpu)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    add_device_argument(p, default="cpu")
+    add_threads_argument(p, default="all")
     p.add_argument("--runs", type=int, default=30, help="timed runs per depth (median reported)")
     p.add_argument("--no-latency", action="store_true", help="count only, do not time")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -25,9 +34,9 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.models.checkpoint import load_model
     from bdtrack.models.profile import profile, track_step_ms
     from bdtrack.utils.env import environment_info, resolve_device
+    from bdtrack.utils.threads import resolve_threads, set_threads
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    set_threads(resolve_threads(args.threads))
     net = load_model(args.weights, model=args.model) if args.weights else build_model(args.model)
     net = net.to(resolve_device(args.device)).eval()
     costs = profile(net, latency=not args.no_latency, runs=args.runs)

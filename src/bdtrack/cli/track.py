@@ -11,11 +11,11 @@ import argparse
 import time
 
 from bdtrack.cli.options import (
-    UsageError,
     add_backend_arguments,
     add_command,
     add_device_argument,
     add_threads_argument,
+    check_network_options,
     exit_policy_value,
     init_box,
     non_negative_int,
@@ -72,18 +72,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def check_tracker_options(args: argparse.Namespace) -> None:
-    """An OpenCV tracker has no network: refuses the options of one."""
-    if args.tracker == "bdtrack":
-        return
-    given = [f"--weights {args.weights}"] if args.weights else []
-    given += [f"--export-dir {args.export_dir}"] if args.export_dir else []
-    given += [f"--backend {args.backend}"] if args.backend != "torch" else []
-    given += [f"--precision {args.precision}"] if args.precision != "fp32" else []
-    if given:
-        raise UsageError(f"{', '.join(given)} given, but --tracker {args.tracker} has no network")
-
-
 def build(args: argparse.Namespace, threads: int):
     """The tracker ``--tracker`` names, with its options."""
     from bdtrack.config import TrackConfig
@@ -117,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.utils.signals import stop_on_signals
     from bdtrack.utils.threads import resolve_threads, set_threads
 
-    check_tracker_options(args)
+    check_network_options(args)
     threads = resolve_threads(args.threads)
     set_threads(threads)
     source = FrameSource(args.source)
@@ -154,7 +142,9 @@ def run(args: argparse.Namespace) -> int:
             if i and i % 10 == 0:
                 bar.set_postfix(fps=f"{(len(times) - 1) / max(sum(times[1:]), 1e-9):.1f}")
     fps = (n - 1) / sum(times[1:]) if n > 1 else float("nan")
-    line = f"tracked {n} frames from {args.source} with {args.tracker}: {fps:.1f} FPS (track() only, {threads} threads)"
+    line = (
+        f"tracked {n} frames from {args.source} with {args.tracker}: {fps:.1f} FPS (track() only; threads: {threads})"
+    )
     if not opencv:
         line += f", mean blocks {float(np.mean(blocks)) if blocks else float('nan'):.2f}"
     print(line)

@@ -16,13 +16,22 @@ import argparse
 import logging
 import os
 
+from bdtrack.cli.options import UsageError, add_command, add_device_argument
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "train",
         help="train BDTrack (resumable; torchrun for several devices)",
         description="Train BDTrack from a YAML config or a packaged preset "
-        "(bdtrack_deit_tiny, bdtrack_vit_tiny, baseline_deit_tiny, cpu_small).",
+        "(bdtrack_deit_tiny, bdtrack_vit_tiny, baseline_deit_tiny, cpu_small). Checkpoints, the resolved "
+        "config and metrics go to --out; see docs/training.md.",
+        examples=[
+            "bdtrack train bdtrack_deit_tiny --pretrained deit_tiny_patch16_224.pth --out runs/bdtrack_deit",
+            "bdtrack train runs/bdtrack_deit/config.yaml --out runs/bdtrack_deit --resume auto",
+            "torchrun --nproc-per-node 4 -m bdtrack train bdtrack_deit_tiny train.lr=4e-4",
+        ],
     )
     p.add_argument("config", help="YAML file or preset name")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="dotted overrides, e.g. train.lr=4e-4")
@@ -35,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--init-from", metavar="PATH", help="start a new run from these weights (bdtrack checkpoint)")
     p.add_argument("--pretrained", metavar="PATH", help="ImageNet backbone weights (.pth, .safetensors, .npz)")
-    p.add_argument("--device", help="auto, cpu, cuda, cuda:1 (sets train.device)")
+    add_device_argument(p, default=None, default_text="the config's train.device")
     p.add_argument(
         "--data-root",
         action="append",
@@ -70,7 +79,7 @@ def _roots(items: list[str]) -> dict[str, str]:
     for item in items:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
-            raise ValueError(f"--data-root {item!r} is not of the form NAME=PATH")
+            raise UsageError(f"--data-root {item!r} is not of the form NAME=PATH")
         roots[name] = path
     return roots
 
@@ -82,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.training.distributed import cleanup_distributed
     from bdtrack.training.runner import train_run
 
+    roots = _roots(args.data_root)
     overrides = list(args.overrides)
     for flag, key in (
         (args.pretrained, "train.pretrained"),
@@ -98,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         logging.getLogger("bdtrack.training").setLevel(min(logging.getLogger().level, logging.INFO))
     try:
-        result = train_run(cfg, run_dir, resume=args.resume, roots=_roots(args.data_root))
+        result = train_run(cfg, run_dir, resume=args.resume, roots=roots)
     finally:
         cleanup_distributed()
     if rank == 0:

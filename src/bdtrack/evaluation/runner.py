@@ -16,7 +16,6 @@ import inspect
 import logging
 import math
 import multiprocessing as mp
-import os
 import time
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -29,6 +28,7 @@ import numpy as np
 
 from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
 from bdtrack.evaluation import results as rf
+from bdtrack.utils.threads import default_threads
 
 log = logging.getLogger(__name__)
 
@@ -290,10 +290,6 @@ class RunSummary:
         }
 
 
-def default_threads(workers: int) -> int:
-    return max(1, (os.cpu_count() or 1) // max(1, workers))
-
-
 def evaluate(
     sequences: Iterable[Sequence],
     spec: TrackerSpec,
@@ -315,8 +311,8 @@ def evaluate(
         out_dir: The results folder of this tracker on this dataset.
         dataset: Dataset name for the summary.
         workers: Worker processes; 1 runs in this process (unless ``isolate``).
-        threads: Torch/OpenCV threads per worker (default: CPU cores / workers; with one worker the
-            libraries' own default is kept).
+        threads: Torch/OpenCV threads per worker (default: :func:`~bdtrack.utils.threads.default_threads`
+            with worker processes; in this process the libraries' own default is kept).
         integer: Write pytracking/OSTrack tab-separated truncated integers instead of comma floats.
         overwrite: Rerun sequences that already have results.
         progress: Show a tqdm bar.

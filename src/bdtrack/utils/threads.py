@@ -1,9 +1,10 @@
 """How many CPU threads a tracking process uses, and setting them in every library that runs the network.
 
 PyTorch's OpenMP threads wait for each other at every operator: when another process holds one of the
-cores, each wait lasts a scheduler slice. On a 2-core machine with one core busy, the bundled model ran
-at 8.0 FPS with two threads against 31 FPS with one (46 and 61 FPS idle; see README "Track"). The
-default therefore leaves half of the cores to the rest of the machine.
+cores, each wait lasts a scheduler slice. On a 2-core VM the bundled model's track() ran at 61 FPS with
+two threads and 46 with one when idle, but at 8.0 against 31 beside one busy process, and at 2.4 against
+20.5 under a load average of 10 (README "Track"). The default therefore leaves half of the cores to the
+rest of the machine.
 """
 
 from __future__ import annotations
