@@ -10,9 +10,22 @@ from __future__ import annotations
 
 import argparse
 
+from bdtrack.cli.options import add_command, add_device_argument, add_threads_argument
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="pick DEEM's exit threshold on a validation split; write new weights")
+    p = add_command(
+        sub,
+        "calibrate",
+        help="pick DEEM's exit threshold on a validation split; write new weights",
+        description="Track the validation sequences once at full depth, recording every gate's score and the box "
+        "at every exit depth; pick the DEEM threshold for a target mean depth or a largest AUC drop against full "
+        "depth; write the same weights with that threshold in their model config.",
+        examples=[
+            "bdtrack calibrate model.safetensors --dataset uav123 --root VAL --target-depth 9.5 --out cal.safetensors",
+            "bdtrack calibrate model.safetensors --dataset uav123 --root VAL --max-drop 0.5 --out cal.safetensors",
+        ],
+    )
     p.add_argument("weights", help="BDTrack weights (.safetensors / .pt) with exit gates")
     p.add_argument("--dataset", required=True, help="benchmark name of the validation sequences (e.g. uav123)")
     p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
@@ -22,8 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     goal.add_argument("--target-depth", type=float, help="the most accurate threshold with at most this mean depth")
     goal.add_argument("--max-drop", type=float, help="the fewest blocks with at most this AUC loss (points) vs full")
     p.add_argument("--out", required=True, help="the calibrated weights file (.safetensors or .pt)")
-    p.add_argument("--device", default="cpu", help="cpu (default), cuda, ...")
-    p.add_argument("--threads", type=int, help="torch threads")
+    add_device_argument(p)
+    add_threads_argument(p)
     p.set_defaults(func=run)
 
 
@@ -33,9 +46,10 @@ def run(args: argparse.Namespace) -> int:
     from bdtrack.data.registry import get_dataset, resolve_root
     from bdtrack.evaluation.calibrate import calibrate, save_calibrated
     from bdtrack.models.checkpoint import load_model, read_checkpoint
+    from bdtrack.utils.env import resolve_device
+    from bdtrack.utils.threads import resolve_threads
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(resolve_threads(args.threads))
     dataset = get_dataset(args.dataset)
     root = resolve_root(dataset, args.root)
     split = args.split if args.split is not None else dataset.splits[0]
@@ -46,8 +60,9 @@ def run(args: argparse.Namespace) -> int:
         if unknown:
             raise ValueError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
         sequences = [s for s in sequences if s.name in set(wanted)]
-    net = load_model(args.weights).to(args.device)
-    result = calibrate(net, sequences, args.target_depth, args.max_drop, device=args.device)
+    device = resolve_device(args.device)
+    net = load_model(args.weights).to(device)
+    result = calibrate(net, sequences, args.target_depth, args.max_drop, device=str(device))
     _, _, meta = read_checkpoint(args.weights)
     kept = {k: v for k, v in meta.items() if k not in ("format", "bdtrack_version", "model_config", "calibration")}
     out = save_calibrated(net, result, args.out, str(args.weights), kept)

@@ -5,21 +5,23 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-EXAMPLE = """example:
-  bdtrack show --dataset realclips --root ~/.cache/bdtrack/realclips --sequence bikes_cyclist \\
-      --results results/bdtrack/realclips results/opencv-csrt/realclips --out cyclist.mp4
-  (an --out ending in .png writes a contact sheet of every --every-th frame instead)"""
+from bdtrack.cli.options import add_command
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "show",
         help="draw result folders onto a sequence (video or contact sheet, with a legend)",
         description="Draw the boxes of one or more result folders (pytracking <seq>.txt) and the ground truth "
         "onto a benchmark sequence: an MP4, or a PNG contact sheet when --out ends in .png. Each tracker has "
         "the colour of the report's plots; the ground truth is drawn last, in white.",
-        epilog=EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        examples=[
+            "bdtrack show --dataset realclips --root ~/.cache/bdtrack/realclips --sequence bikes_cyclist "
+            "--results results/bdtrack/realclips results/opencv-csrt/realclips --out cyclist.mp4",
+            "bdtrack show --dataset realclips --root ~/.cache/bdtrack/realclips --sequence bikes_cyclist "
+            "--results results/bdtrack/realclips --out cyclist.png --every 5",
+        ],
     )
     p.add_argument("--dataset", required=True, help="benchmark name (uav123, realclips, ...)")
     p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
