@@ -12,16 +12,17 @@ from bdtrack.models.checkpoint import save_model
 def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
     weights = save_model(build_model(tiny_model_config()).eval(), tmp_path / "tiny.safetensors")
     out = tmp_path / "demo"
-    args = ["demo", "--weights", str(weights), "--frames", "8", "--size", "160x96", "--out", str(out)]
+    args = ["demo", "--source", "synthetic", "--weights", str(weights), "--frames", "8", "--size", "160x96"]
+    args += ["--out", str(out)]
     args += ["--backend", backend, "--export-dir", str(tmp_path / "export")]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert f"backend {backend}, precision fp32" in printed
     assert "| BDTrack (dynamic)" in printed and "| BDTrack (full)" in printed
     assert (tmp_path / "export" / "manifest.json").is_file()
-    for name in ("demo.mp4", "success.png", "precision.png", "bdtrack_dynamic.txt"):
+    for name in ("demo.mp4", "success.png", "precision.png", "results/bdtrack_dynamic/demo.txt"):
         assert (out / name).stat().st_size > 0, name
-    assert len((out / "bdtrack_full.txt").read_text().splitlines()) == 8
+    assert len((out / "results" / "bdtrack_full" / "demo.txt").read_text().splitlines()) == 8
 
 
 def test_demo_refuses_an_unknown_backend(capsys):
