@@ -133,10 +133,37 @@ class TrackConfig:
         map_back: ``crop`` (through the crop's true origin) or ``ostrack`` (through ``cx_prev − side/2``,
             which is off by the origin's rounding in ``ostrack`` crop mode, as OSTrack/AVTrack do) [choice].
         hann_window: Multiply the score map by the centred Hann window.
-        clip_margin: Keep at least this many pixels of the box inside the image.
+        clip_margin: Keep at least this many pixels of the box inside the image, and the box at least this
+            wide and high (OSTrack's rule with 10, which makes every target at least 10×10) [departure: 2].
+        min_context_side: The search crop's side in image pixels is at least this, the template's in
+            proportion (``template_factor / search_factor``), so that a target of a few pixels still has
+            a search region; 0: the paper's crops for every size.
         exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
         color: Channel order of the frames handed in: ``bgr`` (OpenCV) or ``rgb``.
-        lost_threshold: ``update()`` reports ``ok=False`` when the top score is below this.
+        box_update: ``argmax`` (the paper: the box at the argmax of the Hann-windowed score map, its size
+            as the head gives it) or ``penalty`` (the SiamRPN family's: each cell's score times
+            exp(−k·(max(r, 1/r)·max(s, 1/s) − 1)) for its change of aspect r and size s against the
+            previous box, mixed with the Hann window, and the size moved toward the head's by
+            ``size_lr · penalty · score``) [departure]. ``argmax`` with ``redetect=off``,
+            ``clip_margin=10`` and ``min_context_side=0`` is the paper's one-pass tracker.
+        penalty_k: k of the size/aspect change penalty (``penalty`` only).
+        window_influence: Weight of the Hann window in the mix (``penalty`` only; ``hann_window`` off: 0).
+        size_lr: Base rate of the size update (``penalty`` only).
+        lost_threshold: The target is ``lost`` while the mean score of the last ``state_window`` frames is
+            below this; ``update()`` reports ``ok=False`` then. Calibrated on validation frames with
+            :func:`bdtrack.evaluation.calibration.calibrate_states`.
+        uncertain_threshold: A frame whose score is below this (and not lost) is ``uncertain``; a
+            re-detection candidate must reach it for the track to resume.
+        state_window: Frames of score history behind the lost state.
+        redetect: ``off`` (false; the paper: one local search per frame whatever happens) or ``on``
+            (true; YAML and ``-o redetect=off`` read on/off as booleans): while lost,
+            the box stays where it was, the search region grows by ``redetect_growth`` a frame for
+            ``redetect_grow_frames`` frames, then the whole frame is searched in tiles of the search
+            crop, batched through the network; the track resumes on a candidate that reaches
+            ``uncertain_threshold`` [departure].
+        redetect_growth: Search side factor per lost frame while growing.
+        redetect_grow_frames: Lost frames with a grown local search before whole-frame searches.
+        redetect_max_tiles: Most tiles of one whole-frame search (larger tiles when more would be needed).
     """
 
     template_factor: float = 2.0
@@ -144,19 +171,56 @@ class TrackConfig:
     crop_mode: str = "ostrack"
     map_back: str = "crop"
     hann_window: bool = True
-    clip_margin: float = 10.0
+    clip_margin: float = 2.0
+    min_context_side: float = 32.0
     exit_policy: str = "dynamic"
     color: str = "bgr"
+    box_update: str = "penalty"
+    penalty_k: float = 0.06
+    window_influence: float = 0.4
+    size_lr: float = 0.4
     lost_threshold: float = 0.2
+    uncertain_threshold: float = 0.4
+    state_window: int = 5
+    redetect: bool = True
+    redetect_growth: float = 1.5
+    redetect_grow_frames: int = 3
+    redetect_max_tiles: int = 24
 
     def __post_init__(self) -> None:
         _check_choice("track.crop_mode", self.crop_mode, ("ostrack", "exact"))
         _check_choice("track.map_back", self.map_back, ("crop", "ostrack"))
         _check_choice("track.color", self.color, ("bgr", "rgb"))
+        _check_choice("track.box_update", self.box_update, ("argmax", "penalty"))
         parse_exit_policy(self.exit_policy, source="track.exit_policy")
         for key in ("template_factor", "search_factor"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"track.{key}={getattr(self, key)} must be positive")
+        for key in ("clip_margin", "min_context_side", "penalty_k"):
+            if not getattr(self, key) >= 0:
+                raise ConfigError(f"track.{key}={getattr(self, key)} must be at least 0")
+        for key in ("window_influence", "size_lr"):
+            if not 0 <= getattr(self, key) <= 1:
+                raise ConfigError(f"track.{key}={getattr(self, key)} must lie in [0, 1]")
+        if not 0 <= self.lost_threshold <= self.uncertain_threshold <= 1:
+            raise ConfigError(
+                f"track.lost_threshold={self.lost_threshold} and uncertain_threshold={self.uncertain_threshold} "
+                "must satisfy 0 <= lost <= uncertain <= 1"
+            )
+        if self.state_window < 1 or self.redetect_grow_frames < 0 or self.redetect_max_tiles < 1:
+            raise ConfigError(
+                f"track.state_window={self.state_window} and redetect_max_tiles={self.redetect_max_tiles} must be "
+                f"at least 1, redetect_grow_frames={self.redetect_grow_frames} at least 0"
+            )
+        if not self.redetect_growth >= 1:
+            raise ConfigError(f"track.redetect_growth={self.redetect_growth} must be at least 1")
+
+    @classmethod
+    def one_pass(cls, **changes: Any) -> TrackConfig:
+        """The paper's one-pass tracker (argmax update, OSTrack's 10 px clip, no context floor, no
+        re-detection), with ``changes`` on top."""
+        base = {"box_update": "argmax", "redetect": False, "clip_margin": 10.0, "min_context_side": 0.0}
+        return cls(**{**base, **changes})
 
 
 def parse_exit_policy(policy: str, source: str = "exit policy") -> tuple[str, int | None]:

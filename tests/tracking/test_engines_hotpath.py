@@ -60,7 +60,7 @@ def test_decode_gives_the_same_box_as_the_array_formula():
     from bdtrack.tracking.crops import clip_box, cxcywh_norm_to_image
     from bdtrack.tracking.engine import EngineOutput
 
-    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig.one_pass())
     tracker._box = np.array([40.0, 30.0, 20.0, 16.0])
     rng = np.random.default_rng(5)
     window = None

@@ -256,6 +256,12 @@ class TimedEngine:
         self.times.append(time.perf_counter() - t0)
         return out
 
+    def run_batch(self, searches: np.ndarray) -> list[EngineOutput]:
+        t0 = time.perf_counter()
+        out = self.engine.run_batch(searches)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
 
 @dataclass
 class Row:

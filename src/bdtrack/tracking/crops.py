@@ -41,18 +41,21 @@ class CropWindow:
         return self.out_size / self.side
 
 
-def crop_window(box: np.ndarray | tuple, factor: float, out_size: int, mode: str = "ostrack") -> CropWindow:
-    """The window of side ``factor·sqrt(w·h)`` centred on ``box``."""
+def crop_window(
+    box: np.ndarray | tuple, factor: float, out_size: int, mode: str = "ostrack", min_target: float = 0.0
+) -> CropWindow:
+    """The window of side ``factor·max(sqrt(w·h), min_target)`` centred on ``box``."""
     x, y, w, h = (float(v) for v in box)
     area = w * h
     if not (area > 0 and math.isfinite(area)):
         raise ValueError(f"box {tuple(box)} has no positive finite area; cannot crop around it")
     cx, cy = x + 0.5 * w, y + 0.5 * h
+    target = max(math.sqrt(area), min_target)
     if mode == "ostrack":
-        side = float(max(math.ceil(math.sqrt(area) * factor), 1))
+        side = float(max(math.ceil(target * factor), 1))
         return CropWindow(float(round(cx - 0.5 * side)), float(round(cy - 0.5 * side)), side, out_size)
     if mode == "exact":
-        side = math.sqrt(area) * factor
+        side = target * factor
         return CropWindow(cx - 0.5 * side, cy - 0.5 * side, side, out_size)
     raise ValueError(f"crop mode {mode!r} is not one of ostrack, exact")
 
@@ -117,6 +120,8 @@ def cxcywh_norm_to_image(pred: np.ndarray, win: CropWindow) -> np.ndarray:
 def clip_box(box: np.ndarray, image_hw: tuple[int, int], margin: float = 10.0) -> np.ndarray:
     """Clips to the image keeping at least ``margin`` pixels of width and height inside (OSTrack's rule).
 
+    The box is also made at least ``margin`` wide and high: with OSTrack's 10 every target becomes at
+    least 10×10, so the tracker passes a small margin (``TrackConfig.clip_margin``, 2) for tiny targets.
     The margin shrinks to the image side for images smaller than it, so the result always lies inside.
     """
     h, w = image_hw

@@ -38,6 +38,10 @@ class Engine(Protocol):
 
     def run(self, search: np.ndarray) -> EngineOutput: ...
 
+    def run_batch(self, searches: np.ndarray) -> list[EngineOutput]:
+        """(B, H, W, 3) search crops against the one template (re-detection tiles)."""
+        ...
+
 
 class Normalize(nn.Module):
     """uint8 (B, H, W, 3) RGB → float (B, 3, H, W), /255, ImageNet mean/std (buffers follow the device)."""
@@ -84,15 +88,23 @@ class TorchEngine:
 
     @torch.inference_mode()
     def run(self, search: np.ndarray) -> EngineOutput:
+        return self._forward(self._tensor(search))[0]
+
+    @torch.inference_mode()
+    def run_batch(self, searches: np.ndarray) -> list[EngineOutput]:
+        """One batch through the network: the cached template tensor repeated, each crop exiting on its
+        own under the exit policy (``dynamic`` included)."""
+        return self._forward(self.normalize(torch.from_numpy(np.ascontiguousarray(searches)).to(self.device)))
+
+    def _forward(self, x: torch.Tensor) -> list[EngineOutput]:
         assert self._template is not None, "set_template() first"
-        x = self._tensor(search)
+        template = self._template.expand(x.shape[0], -1, -1, -1)
         dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(self.precision)
         with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
-            tok = self.net.forward_tokens(self._template, x, self.exit_policy)
+            tok = self.net.forward_tokens(template, x, self.exit_policy)
             maps = self.net.head(tok["tokens"])
-        return EngineOutput(
-            score_map=maps["score_map"][0, 0].float().cpu().numpy(),
-            size_map=maps["size_map"][0].float().cpu().numpy(),
-            offset_map=maps["offset_map"][0].float().cpu().numpy(),
-            exit_layer=int(tok["exit_layer"][0]),
-        )
+        score = maps["score_map"][:, 0].float().cpu().numpy()
+        size = maps["size_map"].float().cpu().numpy()
+        offset = maps["offset_map"].float().cpu().numpy()
+        layers = tok["exit_layer"].tolist()
+        return [EngineOutput(score[i], size[i], offset[i], int(layers[i])) for i in range(x.shape[0])]

@@ -144,6 +144,10 @@ class ExportedEngine:
             maps, layer = self._host_loop(search)
         return _output(maps, layer)
 
+    def run_batch(self, searches: np.ndarray) -> list[EngineOutput]:
+        """The crops one request chain each: the graphs take batch 1 (re-detection tiles run in turn)."""
+        return [self.run(search) for search in searches]
+
     # ------------------------------------------------------------------ exit logic
     def _rule(self, q: np.float32, e: np.float32) -> tuple[np.float32, bool]:
         q, leave = exit_update(q, np.float32(e), self._lambda, self._threshold)

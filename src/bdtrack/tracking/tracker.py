@@ -1,14 +1,23 @@
 """The tracker: sees frames only, never ground truth (METHOD.md §6).
 
 Frame 1 gives the template (crop 2·sqrt(wh) → 128) once. Every later frame gives a search crop
-(4·sqrt(wh) → 256) around the previous box; the score map is multiplied by a centred Hann window, the
-box is read at the argmax cell, mapped back to the image and clipped with a 10 px margin.
+(4·sqrt(wh) → 256) around the previous box. With ``box_update=argmax`` (the paper) the score map is
+multiplied by a centred Hann window and the box is read at the argmax cell; with ``penalty`` each cell's
+score is first multiplied by a penalty on its change of size and aspect against the previous box, mixed
+with the window, and the size moves toward the head's at a rate that follows the score. The box is mapped
+back to the image and clipped (``clip_margin``).
+
+Every frame also gets a state: ``lost`` while the mean score of the last ``state_window`` frames is below
+``lost_threshold``, ``uncertain`` when the frame's score is below ``uncertain_threshold``, else
+``tracked``. With ``redetect=on`` a lost track stops moving and searches wider, then the whole frame
+(tiles of the search crop in one batch), until a candidate reaches ``uncertain_threshold``.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +33,8 @@ from bdtrack.tracking.frames import check_box, to_rgb
 
 log = logging.getLogger(__name__)
 
+STATES = ("tracked", "uncertain", "lost")
+
 
 @dataclass(frozen=True)
 class TrackResult:
@@ -31,13 +42,17 @@ class TrackResult:
 
     Attributes:
         box: (x, y, w, h) in image pixels, always finite and inside the frame.
-        score: The frame's confidence: the top of the (unwindowed) score map, in [0, 1].
-        exit_layer: Number of Transformer blocks the network ran for this frame.
+        score: The frame's confidence: the top of the (unwindowed) score map, in [0, 1]; while lost, the
+            best re-detection candidate's score.
+        exit_layer: Number of Transformer blocks the network ran for this frame (the most over the
+            tiles of a whole-frame search).
+        state: ``tracked``, ``uncertain`` or ``lost`` (see the module docstring).
     """
 
     box: tuple[float, float, float, float]
     score: float
     exit_layer: int
+    state: str = "tracked"
 
 
 class Tracker:
@@ -64,6 +79,12 @@ class Tracker:
         self._search_buf = np.zeros((search_size, search_size, 3), np.uint8)
         self._window: np.ndarray | None = None
         self._warp_buf: np.ndarray | None = None
+        # Crops are sized as if the target's side were at least this (TrackConfig.min_context_side).
+        self._min_target = self.config.min_context_side / self.config.search_factor
+        self._scores: deque[float] = deque(maxlen=self.config.state_window)
+        self._state = "tracked"
+        self._anchor: np.ndarray | None = None  # the box of the last tracked frame
+        self._lost_frames = 0
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -118,28 +139,131 @@ class Tracker:
     def box(self) -> tuple[float, float, float, float] | None:
         return None if self._box is None else tuple(float(v) for v in self._box)
 
+    @property
+    def state(self) -> str:
+        """The state of the last frame (``tracked`` right after :meth:`initialize`)."""
+        return self._state
+
     def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
         """Starts a track on ``frame`` with ``box`` = (x, y, w, h) in pixels."""
         image = to_rgb(frame, self.config.color, "init frame")
         hw = image.shape[:2]
         init = check_box(box, hw, where)
-        win = crop_window(init, self.config.template_factor, self.template_size, self.config.crop_mode)
+        win = self._crop_window(init, self.config.template_factor, self.template_size)
         self.engine.set_template(warp_crop(image, win))
         self._box = init
         self._hw = hw
+        self._anchor = init.copy()
+        self._scores.clear()
+        self._state = "tracked"
+        self._lost_frames = 0
 
     def track(self, frame: np.ndarray) -> TrackResult:
         """Finds the target in the next frame."""
         if self._box is None:
             raise RuntimeError("Tracker.track() called before initialize()")
-        win = crop_window(self._box, self.config.search_factor, self.search_size, self.config.crop_mode)
+        if self._state == "lost" and self.config.redetect:
+            return self._redetect(frame)
+        win = self._crop_window(self._box, self.config.search_factor, self.search_size)
         crop, hw = self._search_crop(frame, win)
         out = self.engine.run(crop)
         box, score = self._decode(out, win, hw)
         self._box = box
         self._hw = hw
-        return TrackResult(tuple(float(v) for v in box), score, out.exit_layer)
+        state = self._next_state(score)
+        if state == "tracked":
+            self._anchor = box
+        elif state == "lost" and self.config.redetect:
+            # The box stops where the target was last seen with confidence, and re-detection starts there.
+            self._box = clip_box(self._anchor, hw, self.config.clip_margin)
+            self._lost_frames = 0
+        return TrackResult(tuple(float(v) for v in self._box), score, out.exit_layer, state)
 
+    def _next_state(self, score: float) -> str:
+        self._scores.append(score)
+        if sum(self._scores) / len(self._scores) < self.config.lost_threshold:
+            self._state = "lost"
+        elif score < self.config.uncertain_threshold:
+            self._state = "uncertain"
+        else:
+            self._state = "tracked"
+        return self._state
+
+    def _crop_window(self, box: np.ndarray, factor: float, out_size: int) -> CropWindow:
+        return crop_window(box, factor, out_size, self.config.crop_mode, self._min_target)
+
+    # ------------------------------------------------------------------ re-detection
+    def _redetect(self, frame: np.ndarray) -> TrackResult:
+        """One lost frame: a grown local search, or after ``redetect_grow_frames`` of those a whole-frame one."""
+        cfg = self.config
+        self._lost_frames += 1
+        anchor = self._anchor
+        if self._lost_frames <= cfg.redetect_grow_frames:
+            factor = cfg.search_factor * cfg.redetect_growth**self._lost_frames
+            win = self._crop_window(anchor, factor, self.search_size)
+            crop, hw = self._search_crop(frame, win)
+            outs, wins = [self.engine.run(crop)], [win]
+        else:
+            image = to_rgb(frame, cfg.color, "frame")
+            hw = image.shape[:2]
+            wins = self.search_tiles(hw)
+            outs = self.engine.run_batch(np.stack([warp_crop(image, w) for w in wins]))
+        best_box, best = None, -1.0
+        for out, win in zip(outs, wins, strict=True):
+            box, cell = self._candidate(out, win, hw, anchor)
+            if cell > best:
+                best_box, best = box, cell
+        layer = max(out.exit_layer for out in outs)
+        self._hw = hw
+        if best_box is not None and best >= cfg.uncertain_threshold:
+            log.debug("re-detected after %d lost frames at %s (score %.3f)", self._lost_frames, best_box, best)
+            self._box = self._anchor = best_box
+            self._scores.clear()
+            self._scores.append(best)
+            self._state = "tracked"
+            self._lost_frames = 0
+        else:
+            self._box = clip_box(anchor, hw, cfg.clip_margin)
+        return TrackResult(tuple(float(v) for v in self._box), max(best, 0.0), layer, self._state)
+
+    def search_tiles(self, hw: tuple[int, int]) -> list[CropWindow]:
+        """The search-crop tiles of a whole-frame search of an (H, W) frame, overlapping by a quarter.
+
+        The tile is the search window of the last confident box; when more than ``redetect_max_tiles``
+        would be needed the tiles grow (by 1.25 a step) until they fit.
+        """
+        h, w = hw
+        side = min(self._crop_window(self._anchor, self.config.search_factor, self.search_size).side, max(h, w))
+
+        def counts(side: float) -> tuple[int, int]:
+            stride = 0.75 * side
+            nx = 1 if side >= w else math.ceil((w - side) / stride) + 1
+            ny = 1 if side >= h else math.ceil((h - side) / stride) + 1
+            return nx, ny
+
+        nx, ny = counts(side)
+        while nx * ny > self.config.redetect_max_tiles:
+            side *= 1.25
+            nx, ny = counts(side)
+        xs = np.linspace(0.0, w - side, nx) if nx > 1 else [0.5 * (w - side)]
+        ys = np.linspace(0.0, h - side, ny) if ny > 1 else [0.5 * (h - side)]
+        return [CropWindow(float(x), float(y), float(side), self.search_size) for y in ys for x in xs]
+
+    def _candidate(
+        self, out: EngineOutput, win: CropWindow, hw: tuple[int, int], prev: np.ndarray
+    ) -> tuple[np.ndarray | None, float]:
+        """The best box of one re-detection crop (no centre prior) and its cell's score."""
+        if self.config.box_update == "penalty":
+            box, cell = self._penalized(out, win, prev, window_influence=0.0)
+        else:
+            idx = int(np.argmax(out.score_map))
+            iy, ix = divmod(idx, out.score_map.shape[-1])
+            box, cell = self._cell_box(out, win, iy, ix), float(out.score_map[iy, ix])
+        if not (np.all(np.isfinite(box)) and box[2] > 0 and box[3] > 0 and math.isfinite(cell)):
+            return None, -1.0
+        return clip_box(box, hw, self.config.clip_margin), cell
+
+    # ------------------------------------------------------------------ decoding
     def _search_crop(self, frame: np.ndarray, win) -> tuple[np.ndarray, tuple[int, int]]:
         """The RGB search crop (in a reused buffer) and the frame's (H, W).
 
@@ -165,17 +289,14 @@ class Tracker:
         image = to_rgb(frame, self.config.color, "frame")
         return warp_crop(image, win, self._search_buf), image.shape[:2]
 
-    def _decode(self, out: EngineOutput, win, hw: tuple[int, int]) -> tuple[np.ndarray, float]:
-        score_map = out.score_map
-        feat = score_map.shape[-1]
-        if self.config.hann_window:
-            if self._window is None or self._window.shape != score_map.shape:
-                self._window = hann_window(feat).numpy()
-            response = score_map * self._window
-        else:
-            response = score_map
-        idx = int(np.argmax(response))
-        iy, ix = divmod(idx, feat)
+    def _hann(self, feat: int) -> np.ndarray:
+        if self._window is None or self._window.shape != (feat, feat):
+            self._window = hann_window(feat).numpy()
+        return self._window
+
+    def _cell_box(self, out: EngineOutput, win: CropWindow, iy: int, ix: int) -> np.ndarray:
+        """The head's box at cell (iy, ix), in image pixels."""
+        feat = out.score_map.shape[-1]
         size, offset = out.size_map, out.offset_map
         # Scalars rather than small arrays (the centre still computed in the maps' dtype): right after the
         # network, with cold caches, every small numpy array costs microseconds.
@@ -185,13 +306,56 @@ class Tracker:
             float(size[0, iy, ix]),
             float(size[1, iy, ix]),
         )
+        return cxcywh_norm_to_image(pred, win)
+
+    def _penalized(
+        self, out: EngineOutput, win: CropWindow, prev: np.ndarray, window_influence: float
+    ) -> tuple[np.ndarray, float]:
+        """The ``penalty`` rule: the box at the best penalised (and windowed) cell, its size moved from
+        ``prev`` toward the head's by ``size_lr · penalty · score``; and that cell's score."""
+        cfg = self.config
+        score_map = out.score_map
+        feat = score_map.shape[-1]
+        # Sizes in units of the crop side, as the head gives them.
+        pw, ph = float(prev[2]) / win.side, float(prev[3]) / win.side
+        w = np.maximum(out.size_map[0], 1e-6)
+        h = np.maximum(out.size_map[1], 1e-6)
+
+        def padded(w, h):
+            pad = 0.5 * (w + h)
+            return np.sqrt((w + pad) * (h + pad))
+
+        s = padded(w, h) / padded(pw, ph)
+        r = (pw / ph) / (w / h)
+        penalty = np.exp(-cfg.penalty_k * (np.maximum(r, 1.0 / r) * np.maximum(s, 1.0 / s) - 1.0))
+        pscore = penalty * score_map
+        if window_influence > 0:
+            pscore = pscore * (1.0 - window_influence) + self._hann(feat) * window_influence
+        iy, ix = divmod(int(np.argmax(pscore)), feat)
+        cell = float(score_map[iy, ix])
+        lr = cfg.size_lr * float(penalty[iy, ix]) * cell
+        box = self._cell_box(out, win, iy, ix)
+        cx, cy = box[0] + 0.5 * box[2], box[1] + 0.5 * box[3]
+        bw = float(prev[2]) * (1.0 - lr) + box[2] * lr
+        bh = float(prev[3]) * (1.0 - lr) + box[3] * lr
+        return np.array([cx - 0.5 * bw, cy - 0.5 * bh, bw, bh]), cell
+
+    def _decode(self, out: EngineOutput, win, hw: tuple[int, int]) -> tuple[np.ndarray, float]:
+        score_map = out.score_map
         score = float(score_map.max())
         if self.config.map_back == "ostrack":
             # OSTrack's map-back: through cx_prev − side/2, not through the crop's rounded origin.
             x, y, w_prev, h_prev = self._box
             half = 0.5 * win.side
             win = CropWindow(x + 0.5 * w_prev - half, y + 0.5 * h_prev - half, win.side, win.out_size)
-        box = cxcywh_norm_to_image(pred, win)
+        if self.config.box_update == "penalty":
+            influence = self.config.window_influence if self.config.hann_window else 0.0
+            box, _ = self._penalized(out, win, self._box, influence)
+        else:
+            feat = score_map.shape[-1]
+            response = score_map * self._hann(feat) if self.config.hann_window else score_map
+            iy, ix = divmod(int(np.argmax(response)), feat)
+            box = self._cell_box(out, win, iy, ix)
         if not np.all(np.isfinite(box)) or box[2] <= 0 or box[3] <= 0:
             # A degenerate prediction keeps the previous box: the tracker never emits NaN.
             log.debug("non-finite or empty prediction %s; keeping the previous box", box)
@@ -205,6 +369,6 @@ class Tracker:
         self.initialize(frame, box)
 
     def update(self, frame: np.ndarray) -> tuple[bool, tuple[float, float, float, float]]:
-        """OpenCV ``Tracker.update`` spelling: ``(ok, box)``; ok is False below ``lost_threshold``."""
+        """OpenCV ``Tracker.update`` spelling: ``(ok, box)``; ok is False while the state is ``lost``."""
         res = self.track(frame)
-        return res.score >= self.config.lost_threshold, res.box
+        return res.state != "lost", res.box
