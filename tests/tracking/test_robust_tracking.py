@@ -125,7 +125,7 @@ def test_one_pass_config_is_the_papers_tracker(net):
     assert over == cfg
     with pytest.raises(ConfigError, match="box_update='best' is not one of argmax, penalty"):
         TrackConfig(box_update="best")
-    with pytest.raises(ConfigError, match="lost_threshold=0.5 and uncertain_threshold=0.4"):
+    with pytest.raises(ConfigError, match=r"lost_threshold=0\.5 and uncertain_threshold=0\.4"):
         TrackConfig(lost_threshold=0.5)
 
 

@@ -1,0 +1,149 @@
+"""Tracker variants on a benchmark in the UAV123 layout: AUC, box area ratio, lost-state precision/recall,
+re-appearances recovered, and a calibration of the state thresholds.
+
+    python benchmarks/robust_tracking.py ROOT --variant one_pass --variant default \
+        --variant 'k0.1:penalty_k=0.1,size_lr=0.3' [--sequences 8] [--calibrate default] [--json OUT]
+
+A variant is NAME or NAME:key=value,...; ``one_pass`` starts from ``TrackConfig.one_pass()`` (the paper),
+every other name from ``TrackConfig()``. Choose defaults on a train-seed folder (validation), never on the
+test split. Every variant runs with the same network (the bundled model unless --weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bdtrack.config import TrackConfig, apply_overrides
+from bdtrack.data.sequence import Sequence
+from bdtrack.evaluation.benchmarks.uav123 import load_uav123
+from bdtrack.evaluation.calibration import calibrate_states, lost_precision_recall
+from bdtrack.evaluation.metrics import iou, score_sequence
+from bdtrack.models.checkpoint import load_model
+from bdtrack.tracking import Tracker
+
+log = logging.getLogger("robust_tracking")
+
+
+def parse_variant(text: str) -> tuple[str, TrackConfig]:
+    name, _, rest = text.partition(":")
+    base = TrackConfig.one_pass() if name.startswith("one_pass") else TrackConfig()
+    overrides = [item for item in rest.split(",") if item]
+    return name, apply_overrides(TrackConfig, base, overrides)
+
+
+def reappearances(gt: np.ndarray, min_gap: int = 5) -> list[int]:
+    """Frames where the target is back after at least ``min_gap`` frames without a box (NaN truth)."""
+    visible = np.isfinite(gt).all(axis=1)
+    out, gap = [], 0
+    for t, v in enumerate(visible):
+        if not v:
+            gap += 1
+            continue
+        if gap >= min_gap and t > gap:
+            out.append(t)
+        gap = 0
+    return out
+
+
+def run_variant(net, config: TrackConfig, frames: list[np.ndarray], gt: np.ndarray) -> dict:
+    tracker = Tracker.from_net(net, config)
+    tracker.initialize(frames[0], gt[0])
+    boxes, scores, states, seconds = [tuple(gt[0])], [1.0], ["tracked"], []
+    for frame in frames[1:]:
+        t0 = time.perf_counter()
+        res = tracker.track(frame)
+        seconds.append(time.perf_counter() - t0)
+        boxes.append(res.box)
+        scores.append(res.score)
+        states.append(res.state)
+    return {"boxes": np.array(boxes), "scores": np.array(scores), "states": states, "seconds": seconds}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("root")
+    p.add_argument("--variant", action="append", required=True)
+    p.add_argument("--sequences", type=int, default=0, help="first N sequences (0: all)")
+    p.add_argument("--weights", default=None)
+    p.add_argument("--calibrate", default=None, help="variant whose scores calibrate the state thresholds")
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    import torch
+
+    torch.set_num_threads(1)
+    variants = [parse_variant(v) for v in args.variant]
+    net = load_model(args.weights)
+    sequences: list[Sequence] = load_uav123(Path(args.root))
+    if args.sequences:
+        sequences = sequences[: args.sequences]
+    rows: dict[str, dict] = {
+        name: {
+            "auc": [],
+            "ious": [],
+            "scores": [],
+            "states": [],
+            "area": [],
+            "recovered": [],
+            "seconds": [],
+            "foc_ov": [],
+        }
+        for name, _ in variants
+    }
+    for seq in sequences:
+        frames = [seq.frame(i) for i in range(len(seq))]
+        gt = seq.boxes
+        back = reappearances(gt)
+        for name, cfg in variants:
+            r = run_variant(net, cfg, frames, gt)
+            row = rows[name]
+            score = score_sequence(r["boxes"], gt, name=seq.name)
+            row["auc"].append(score.auc)
+            ious = iou(r["boxes"], gt)
+            ious = np.where(np.isfinite(gt).all(axis=1), ious, np.nan)
+            row["ious"].append(ious)
+            row["scores"].append(r["scores"])
+            row["states"].append(r["states"])
+            ok = np.isfinite(gt).all(axis=1) & (ious > 0.1)
+            area = (r["boxes"][:, 2] * r["boxes"][:, 3]) / np.maximum(gt[:, 2] * gt[:, 3], 1e-9)
+            row["area"].extend(area[ok].tolist())
+            row["recovered"].extend(bool(np.nanmax(ious[t : t + 30], initial=0.0) > 0.5) for t in back)
+            row["seconds"].extend(r["seconds"])
+            if seq.attributes.get("FOC") or seq.attributes.get("OV"):
+                row["foc_ov"].append(score.auc)
+            log.info("%s %s AUC %.3f", seq.name, name, score.auc)
+    report = {}
+    for name, cfg in variants:
+        row = rows[name]
+        lost_p, lost_r = lost_precision_recall(row["scores"], row["ious"], cfg.lost_threshold, cfg.state_window)
+        report[name] = {
+            "auc": float(np.mean(row["auc"])),
+            "auc_foc_ov": float(np.mean(row["foc_ov"])) if row["foc_ov"] else None,
+            "foc_ov_sequences": len(row["foc_ov"]),
+            "median_area_ratio": float(np.median(row["area"])) if row["area"] else None,
+            "lost_precision": lost_p,
+            "lost_recall": lost_r,
+            "reappearances": len(row["recovered"]),
+            "recovered_within_30": float(np.mean(row["recovered"])) if row["recovered"] else None,
+            "ms_per_frame": 1000 * float(np.mean(row["seconds"])),
+            "ms_per_frame_p99": 1000 * float(np.percentile(row["seconds"], 99)),
+        }
+        print(name, json.dumps(report[name]))
+    if args.calibrate:
+        row = rows[args.calibrate]
+        cal = calibrate_states(row["scores"], row["ious"])
+        report["calibration"] = {"variant": args.calibrate, **cal.__dict__, "overrides": cal.overrides()}
+        print("calibration", json.dumps(report["calibration"]))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

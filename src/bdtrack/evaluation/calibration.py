@@ -1,0 +1,126 @@
+"""Calibrating the tracker's target state against the truth (the evaluator's side: it sees ground truth).
+
+The tracker calls a frame ``lost`` while the mean score of its last ``state_window`` frames is below
+``lost_threshold`` (:mod:`bdtrack.tracking.tracker`). Here those two values are picked on validation
+frames, where a frame is truly lost when the box's IoU with the truth is below 0.1 or the target is not
+visible at all (NaN truth). ``uncertain_threshold`` is picked the same way for single-frame scores
+against IoU < 0.5. Run with ``redetect=off`` so that every score is a one-pass score.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+LOST_IOU = 0.1
+UNCERTAIN_IOU = 0.5
+DEFAULT_WINDOWS = (1, 2, 3, 5, 8)
+DEFAULT_THRESHOLDS = tuple(round(0.02 + 0.01 * i, 2) for i in range(79))  # 0.02 .. 0.80
+
+
+@dataclass(frozen=True)
+class StateCalibration:
+    """Chosen thresholds and how the lost state does with them on the calibration frames.
+
+    Attributes:
+        lost_threshold: For ``TrackConfig.lost_threshold``.
+        state_window: For ``TrackConfig.state_window``.
+        uncertain_threshold: For ``TrackConfig.uncertain_threshold``.
+        precision: Share of frames called lost that are lost (IoU < 0.1 or no target).
+        recall: Share of lost frames called lost.
+        frames: Frames scored (every frame after the first of each sequence).
+        lost_frames: Of those, truly lost.
+    """
+
+    lost_threshold: float
+    state_window: int
+    uncertain_threshold: float
+    precision: float
+    recall: float
+    frames: int
+    lost_frames: int
+
+    def overrides(self) -> list[str]:
+        """The ``key=value`` TrackConfig overrides that apply it."""
+        return [
+            f"lost_threshold={self.lost_threshold}",
+            f"state_window={self.state_window}",
+            f"uncertain_threshold={self.uncertain_threshold}",
+        ]
+
+
+def history_mean(scores: np.ndarray, window: int) -> np.ndarray:
+    """(N,) mean of the last ``window`` scores at every frame (fewer at the start), as the tracker keeps it."""
+    scores = np.asarray(scores, dtype=np.float64)
+    c = np.concatenate([[0.0], np.cumsum(scores)])
+    idx = np.arange(1, len(scores) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def truly_below(ious: np.ndarray, level: float) -> np.ndarray:
+    """Frames whose IoU is below ``level``, or whose truth is NaN (no target to be on)."""
+    ious = np.asarray(ious, dtype=np.float64)
+    return ~(ious >= level)
+
+
+def precision_recall(called: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """Precision and recall of ``called`` against ``truth`` (1.0 where nothing was called / nothing to find)."""
+    called, truth = np.asarray(called, bool), np.asarray(truth, bool)
+    hits = float((called & truth).sum())
+    precision = hits / called.sum() if called.any() else 1.0
+    recall = hits / truth.sum() if truth.any() else 1.0
+    return precision, recall
+
+
+def lost_precision_recall(
+    scores: Sequence[np.ndarray], ious: Sequence[np.ndarray], threshold: float, window: int
+) -> tuple[float, float]:
+    """The lost state's precision and recall on sequences of (per-frame score, IoU), first frames left out."""
+    called = np.concatenate([history_mean(s, window)[1:] < threshold for s in scores])
+    truth = np.concatenate([truly_below(i, LOST_IOU)[1:] for i in ious])
+    return precision_recall(called, truth)
+
+
+def calibrate_states(
+    scores: Sequence[np.ndarray],
+    ious: Sequence[np.ndarray],
+    windows: Sequence[int] = DEFAULT_WINDOWS,
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+) -> StateCalibration:
+    """Picks (lost_threshold, state_window) with the largest min(precision, recall) of the lost state
+    (ties: the larger F1), and uncertain_threshold with the largest F1 of ``score < t`` against IoU < 0.5.
+
+    Args:
+        scores: Per sequence, the tracker's (N,) scores (frame 0, the init frame, is left out).
+        ious: Per sequence, (N,) IoU of its boxes with the truth, NaN where the truth is NaN.
+    """
+    if len(scores) != len(ious) or not scores:
+        raise ValueError(f"calibration needs matching score and IoU sequences; got {len(scores)} and {len(ious)}")
+    for s, i in zip(scores, ious, strict=True):
+        if len(s) != len(i):
+            raise ValueError(f"a sequence has {len(s)} scores but {len(i)} IoU values")
+    truth = np.concatenate([truly_below(i, LOST_IOU)[1:] for i in ious])
+    best, best_key = None, (-1.0, -1.0)
+    for window in windows:
+        means = np.concatenate([history_mean(s, window)[1:] for s in scores])
+        for t in thresholds:
+            p, r = precision_recall(means < t, truth)
+            f1 = 2 * p * r / (p + r) if p + r > 0 else 0.0
+            key = (min(p, r), f1)
+            if key > best_key:
+                best, best_key = (float(t), int(window), p, r), key
+    lost_t, window, p, r = best
+    flat = np.concatenate([np.asarray(s, np.float64)[1:] for s in scores])
+    weak = np.concatenate([truly_below(i, UNCERTAIN_IOU)[1:] for i in ious])
+    unc_t, unc_f1 = lost_t, -1.0
+    for t in thresholds:
+        if t < lost_t:
+            continue
+        up, ur = precision_recall(flat < t, weak)
+        f1 = 2 * up * ur / (up + ur) if up + ur > 0 else 0.0
+        if f1 > unc_f1:
+            unc_t, unc_f1 = float(t), f1
+    return StateCalibration(lost_t, window, unc_t, p, r, int(truth.size), int(truth.sum()))
