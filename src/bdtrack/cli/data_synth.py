@@ -26,11 +26,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "run can be started again. See docs/synthetic.md.",
     )
     p.add_argument("--out", required=True, help="output folder (the benchmark root)")
-    p.add_argument("--split", choices=("train", "test"), default="test", help="which split (default: test)")
+    p.add_argument(
+        "--split",
+        choices=("train", "test", "long"),
+        default="test",
+        help="which split (default: test); long: test photos, UAV20L-like sequences with several full "
+        "occlusions and out-of-view exits that re-enter elsewhere in the frame",
+    )
     p.add_argument("--sequences", type=int, default=30, help="number of sequences (default: 30)")
-    p.add_argument("--frames", type=int, default=200, help="frames per sequence (default: 200)")
+    p.add_argument("--frames", type=int, default=None, help="frames per sequence (default: 200; 2400 for --split long)")
     p.add_argument("--size", type=parse_size, default=(640, 360), metavar="WxH", help="frame size (default: 640x360)")
-    p.add_argument("--seed", type=int, default=None, help="base seed (default: 1000 for train, 2000 for test)")
+    p.add_argument(
+        "--seed", type=int, default=None, help="base seed (default: 1000 for train, 2000 for test, 3000 for long)"
+    )
     p.add_argument("--backgrounds", help="folder of your own ground images (replace the package textures)")
     p.add_argument("--objects", help="folder of your own target photos (PNG alpha is kept as the shape)")
     p.add_argument(
@@ -48,6 +56,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bdtrack.data.synth import write_benchmark
+    from bdtrack.data.synth.writer import DEFAULT_FRAMES, LONG_FRAMES, LONG_SPLIT
+
+    frames = args.frames if args.frames is not None else LONG_FRAMES if args.split == LONG_SPLIT else DEFAULT_FRAMES
 
     report = write_benchmark(
         args.out,
@@ -55,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         n=args.sequences,
         seed=args.seed,
         size=args.size,
-        frames=args.frames,
+        frames=frames,
         backgrounds=args.backgrounds,
         objects=args.objects,
         photos=args.photos,

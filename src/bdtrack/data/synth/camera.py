@@ -160,6 +160,8 @@ class FlightStyle:
         manoeuvres: (start, duration, vx, vy) sudden pans: velocity kicks in world units per frame,
             spread over the duration.
         lose_target: (start, duration, dx, dy) the operator looks away: out of view.
+        reframes: (start, duration, dx, dy) lasting shifts of the operator's framing (the long split pairs
+            one with each look-away, so the target comes back elsewhere in the frame).
         shake_sigma: Per-frame shake innovation, radians.
         gusts: (start, duration, factor) stronger shake.
         tilt0: Forward tilt, radians.
@@ -174,6 +176,7 @@ class FlightStyle:
     yaw_events: tuple[tuple[float, float, float], ...] = ()
     manoeuvres: tuple[tuple[float, float, float, float], ...] = ()
     lose_target: tuple[tuple[float, float, float, float], ...] = ()
+    reframes: tuple[tuple[float, float, float, float], ...] = ()
     shake_sigma: float = 0.001
     gusts: tuple[tuple[float, float, float], ...] = ()
     tilt0: float = 0.0
@@ -222,6 +225,8 @@ def fly(rng: np.random.Generator, intr: Intrinsics, target: np.ndarray, style: F
     for start, dur, dx, dy in style.lose_target:
         bump = smoothstep(t, start, dur * 0.3) * (1.0 - smoothstep(t, start + dur * 0.6, dur * 0.4))
         look_away += bump[:, None] * np.array([dx, dy])
+    for start, dur, dx, dy in style.reframes:
+        look_away += smoothstep(t, start, dur)[:, None] * np.array([dx, dy])
     push = np.zeros((n, 2))
     for start, dur, vx, vy in style.manoeuvres:
         on = (t >= start) & (t < start + dur)

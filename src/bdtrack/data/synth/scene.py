@@ -34,7 +34,10 @@ from bdtrack.data.synth.targets import (
     walk,
 )
 
-SPLIT_CODES = {"train": 1, "test": 2}
+SPLIT_CODES = {"train": 1, "test": 2, "long": 3}
+# The long split (UAV20L-like) plans this many frames per full occlusion and per out-of-view exit.
+LONG_FRAMES_PER_OCCLUSION = 500
+LONG_FRAMES_PER_EXIT = 700
 # Scenario probabilities: how often each event is planned. The attributes are measured afterwards from
 # the geometry, so these set the mix of the benchmark, not its labels.
 SCENARIO_PROBS = {
@@ -179,7 +182,9 @@ def _events(
     return out
 
 
-def _plan_flight(rng: np.random.Generator, n: int, intr: Intrinsics, scale0: float, flags: dict) -> FlightStyle:
+def _plan_flight(
+    rng: np.random.Generator, n: int, intr: Intrinsics, scale0: float, flags: dict, long: bool = False
+) -> FlightStyle:
     view = intr.width / scale0  # world width seen at the start
     sign = lambda: float(rng.choice([-1.0, 1.0]))  # noqa: E731
     alt = (
@@ -209,7 +214,22 @@ def _plan_flight(rng: np.random.Generator, n: int, intr: Intrinsics, scale0: flo
             kicks.append((s, d, kick * math.cos(a), kick * math.sin(a)))
         man = tuple(kicks)
     lose = ()
-    if flags["lose_target"]:
+    reframes = ()
+    if long:
+        # Several exits, spread over the sequence, each followed by a new framing: the target re-enters
+        # elsewhere in the frame (a quarter to a third of the view off the old spot).
+        count = max(2, n // LONG_FRAMES_PER_EXIT)
+        exits, shifts = [], []
+        for k in range(count):
+            a = rng.uniform(0, 2 * math.pi)
+            d = rng.uniform(30, 80)
+            s = (k + rng.uniform(0.2, 0.7)) * n / count
+            mag = rng.uniform(0.8, 1.1) * view
+            exits.append((float(s), float(d), mag * math.cos(a), mag * math.sin(a)))
+            b, shift = rng.uniform(0, 2 * math.pi), rng.uniform(0.25, 0.33) * view
+            shifts.append((float(s + 0.5 * d), float(0.4 * d), shift * math.cos(b), shift * math.sin(b)))
+        lose, reframes = tuple(exits), tuple(shifts)
+    elif flags["lose_target"]:
         a = rng.uniform(0, 2 * math.pi)
         ((s, d),) = _events(rng, n, 1, (20, 50), first=0.2 * n)
         mag = rng.uniform(0.7, 1.1) * view
@@ -227,6 +247,7 @@ def _plan_flight(rng: np.random.Generator, n: int, intr: Intrinsics, scale0: flo
         yaw_events=yaw,
         manoeuvres=tuple((float(a), float(b), float(c), float(d)) for a, b, c, d in man),
         lose_target=tuple((float(a), float(b), float(c), float(d)) for a, b, c, d in lose),
+        reframes=reframes,
         shake_sigma=math.radians(rng.uniform(0.02, 0.12) * (2.0 if flags["long_exposure"] else 1.0)),
         gusts=gusts,
         tilt0=math.radians(rng.uniform(5, 20) if flags["tilted"] else rng.uniform(0, 4)),
@@ -253,11 +274,18 @@ def sample_scene(
     name: str,
     size: tuple[int, int] = (640, 360),
     frames: int = 200,
+    long: bool = False,
 ) -> ScenePlan:
-    """Draws one sequence's plan from ``pool`` (the split's images)."""
+    """Draws one sequence's plan from ``pool`` (the split's images).
+
+    ``long`` (the long split): at least three full occlusions (one per ``LONG_FRAMES_PER_OCCLUSION``
+    frames) and two out-of-view exits (one per ``LONG_FRAMES_PER_EXIT``) with re-entries elsewhere.
+    """
     width, height = size
     n = int(frames)
     flags = {k: bool(rng.random() < p) for k, p in SCENARIO_PROBS.items()}
+    if long:
+        flags["full_occlusion"] = flags["lose_target"] = True
     # Long exposures come with a shaky platform (wind): that is what blurs real UAV footage.
     flags["gusts"] = flags["gusts"] or (flags["long_exposure"] and rng.random() < 0.8)
     intr = Intrinsics.from_fov(width, height, rng.uniform(55, 75))
@@ -303,7 +331,7 @@ def sample_scene(
     heading0 = rng.uniform(0, 2 * math.pi)
     path = walk(rng, np.zeros(2), heading0, speed, turn_sigma, turns)
 
-    style = _plan_flight(rng, n, intr, scale0, flags)
+    style = _plan_flight(rng, n, intr, scale0, flags, long)
     camera = fly(rng, intr, path.centre, style)
     homs = camera.homographies(intr)
     s_target = local_scale(homs[0], path.centre[0])
@@ -406,7 +434,7 @@ def sample_scene(
     area = (extent[2] - extent[0]) * (extent[3] - extent[1])
     early = path.centre[: min(n, 6)]
     # No occluder may hide the target for longer than this (UAV123's full occlusions are short).
-    max_hidden = max(10, min(40, int(0.2 * n)))
+    max_hidden = max(10, min(40, int(0.2 * n))) if not long else 90  # UAV20L's last longer
     half_diag = 0.5 * math.hypot(t_len, t_wid)
 
     def hidden_frames(centre: np.ndarray, half: tuple[float, float], angle: float) -> int:
@@ -446,15 +474,24 @@ def sample_scene(
         return int(min(n - 1, lo + rng.choice(len(w), p=w / w.sum())))
 
     if flags["full_occlusion"]:
-        for _ in range(10):
-            te = event_time(fast=True)
-            # Sized so that the target stays fully hidden for about `hidden` frames at its speed there.
-            hidden = rng.uniform(4, 30)
-            radius = max(1.3 * half_diag, math.hypot(t_len / 2 + speed[te] * hidden / 2, t_wid / 2) * 1.1)
-            if hidden_frames(path.centre[te], (radius - half_diag * 0.5,) * 2, 0.0) <= max_hidden:
-                occluders.append(_tree(rng, foliage, path.centre[te], radius, n))
-                planned.append(("full", te))
-                break
+        # The long split: one full occlusion in each of `wanted` equal parts of the sequence.
+        wanted = max(3, n // LONG_FRAMES_PER_OCCLUSION) if long else 1
+        for part in range(wanted):
+            for _ in range(10):
+                if long:
+                    # Fast frames of the part, as event_time(fast=True) favours them over the sequence.
+                    lo = max(first_event, part * n // wanted)
+                    w = speed[lo : max(lo + 1, (part + 1) * n // wanted - 5)] ** 2
+                    te = int(lo + rng.choice(len(w), p=w / w.sum()))
+                else:
+                    te = event_time(fast=True)
+                # Sized so that the target stays fully hidden for about `hidden` frames at its speed there.
+                hidden = rng.uniform(4, 30)
+                radius = max(1.3 * half_diag, math.hypot(t_len / 2 + speed[te] * hidden / 2, t_wid / 2) * 1.1)
+                if hidden_frames(path.centre[te], (radius - half_diag * 0.5,) * 2, 0.0) <= max_hidden:
+                    occluders.append(_tree(rng, foliage, path.centre[te], radius, n))
+                    planned.append(("full", te))
+                    break
     if flags["partial_occlusion"]:
         for _ in range(6):
             te = event_time()

@@ -40,9 +40,14 @@ from bdtrack.utils.io import atomic_write_text
 log = logging.getLogger(__name__)
 
 GENERATOR_VERSION = "1.0"
-DEFAULT_SEEDS = {"train": 1000, "test": 2000}
+DEFAULT_SEEDS = {"train": 1000, "test": 2000, "long": 3000}
 DEFAULT_SIZE = (640, 360)
 DEFAULT_FRAMES = 200
+# The long split (UAV20L-like): test-split photos, long sequences with several full occlusions and exits.
+LONG_SPLIT = "long"
+LONG_FRAMES = 2400
+LONG_MIN_FRAMES = 500
+SYNTH_SPLITS = (*SPLITS, LONG_SPLIT)
 BOX_CONVENTION = (
     "x,y,w,h in pixel-edge coordinates (the image spans [0,W]x[0,H]; pixel (i,j) covers [i,i+1)x[j,j+1)): "
     "the axis-aligned box of the target's footprint (its alpha=0.5 outline projected through the camera), "
@@ -76,8 +81,13 @@ class SynthSettings:
     photos: str = "base"
 
     def __post_init__(self) -> None:
-        if self.split not in SPLITS:
-            raise SynthError(f"split {self.split!r} is not one of {', '.join(SPLITS)}")
+        if self.split not in SYNTH_SPLITS:
+            raise SynthError(f"split {self.split!r} is not one of {', '.join(SYNTH_SPLITS)}")
+        if self.split == LONG_SPLIT and self.frames < LONG_MIN_FRAMES:
+            raise SynthError(
+                f"the long split needs at least {LONG_MIN_FRAMES} frames per sequence (default {LONG_FRAMES}); "
+                f"{self.frames} were asked for"
+            )
         if self.photos not in PHOTO_SETS:
             raise SynthError(f"photo set {self.photos!r} is not one of {', '.join(PHOTO_SETS)}")
         w, h = self.size
@@ -103,7 +113,8 @@ class SynthSettings:
 
     def pool(self) -> SourcePool:
         """The images these settings draw from (cached per process)."""
-        return _pool(self.split, self.backgrounds, self.objects, self.photos)
+        split = "test" if self.split == LONG_SPLIT else self.split
+        return _pool(split, self.backgrounds, self.objects, self.photos)
 
 
 def _seed(split: str, seed: int | None) -> int:
@@ -156,7 +167,8 @@ def _sequence_meta(plan: ScenePlan, rendered: Rendered, flags: dict, values: dic
 def _generate(settings: SynthSettings, index: int, progress: Callable[[int], None] | None = None):
     pool = settings.pool()
     rng = sequence_rng(settings.seed, settings.split, index)
-    plan = sample_scene(rng, pool, sequence_name(settings.split, index), settings.size, settings.frames)
+    name = sequence_name(settings.split, index)
+    plan = sample_scene(rng, pool, name, settings.size, settings.frames, long=settings.split == LONG_SPLIT)
     rendered = render(plan, int(rng.integers(2**62)), progress=progress)
     if not np.isfinite(rendered.geometry.boxes[0]).all():
         raise RuntimeError(
