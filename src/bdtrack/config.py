@@ -150,8 +150,10 @@ class TrackConfig:
         window_influence: Weight of the Hann window in the mix (``penalty`` only; ``hann_window`` off: 0).
         size_lr: Base rate of the size update (``penalty`` only).
         lost_threshold: The target is ``lost`` while the mean score of the last ``state_window`` frames is
-            below this; ``update()`` reports ``ok=False`` then. Calibrated on validation frames with
-            :func:`bdtrack.evaluation.calibration.calibrate_states`.
+            below this; ``update()`` reports ``ok=False`` then. :func:`bdtrack.evaluation.calibration.
+            calibrate_states` picks the best lost-state classifier on validation frames (0.6, window 8 for
+            the bundled model on train seed 1003); the defaults (0.4, 0.6, 8) gave the best AUC with
+            re-detection there (benchmarks/robust_tracking.py) [provisional: 6 sequences].
         uncertain_threshold: A frame whose score is below this (and not lost) is ``uncertain``; a
             re-detection candidate must reach it for the track to resume.
         state_window: Frames of score history behind the lost state.
@@ -178,10 +180,10 @@ class TrackConfig:
     box_update: str = "penalty"
     penalty_k: float = 0.06
     window_influence: float = 0.4
-    size_lr: float = 0.4
-    lost_threshold: float = 0.2
-    uncertain_threshold: float = 0.4
-    state_window: int = 5
+    size_lr: float = 0.7
+    lost_threshold: float = 0.4
+    uncertain_threshold: float = 0.6
+    state_window: int = 8
     redetect: bool = True
     redetect_growth: float = 1.5
     redetect_grow_frames: int = 3
