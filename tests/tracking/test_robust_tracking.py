@@ -125,8 +125,8 @@ def test_one_pass_config_is_the_papers_tracker(net):
     assert over == cfg
     with pytest.raises(ConfigError, match="box_update='best' is not one of argmax, penalty"):
         TrackConfig(box_update="best")
-    with pytest.raises(ConfigError, match=r"lost_threshold=0\.5 and uncertain_threshold=0\.4"):
-        TrackConfig(lost_threshold=0.5)
+    with pytest.raises(ConfigError, match=r"lost_threshold=0\.7 and uncertain_threshold=0\.6"):
+        TrackConfig(lost_threshold=0.7)
 
 
 # ---------------------------------------------------------------------- state

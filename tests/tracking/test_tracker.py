@@ -127,8 +127,8 @@ def test_ostrack_map_back_differs_by_the_origin_rounding(tiny_cfg):
     # Box centre 205.3: the search crop (side ceil(sqrt(10·10)·4) = 40) starts at round(185.3) = 185, while
     # OSTrack maps back through 205.3 − 20 = 185.3: the same prediction lands 0.3 px apart.
     net = build_model(tiny_cfg)
-    a = Tracker.from_net(net, TrackConfig(map_back="crop", hann_window=False))
-    b = Tracker.from_net(net, TrackConfig(map_back="ostrack", hann_window=False))
+    a = Tracker.from_net(net, TrackConfig(map_back="crop", hann_window=False, redetect=False))
+    b = Tracker.from_net(net, TrackConfig(map_back="ostrack", hann_window=False, redetect=False))
     f = _frame(400, 400)
     for t in (a, b):
         t.initialize(f, (200.3, 200.0, 10.0, 10.0))
