@@ -202,3 +202,43 @@ def test_config_rejects_bad_values() -> None:
     with pytest.raises(ConfigError, match="weights sum to zero"):
         cfg_for(datasets=(DatasetEntry("got10k", weight=0.0),))
     assert dataclasses.replace(cfg_for(), crop_mode="exact").crop_mode == "exact"
+
+
+def test_simulated_borders_black_out_beyond_a_frame_around_the_target():
+    from bdtrack.data.processing import simulate_borders
+
+    crop = np.full((64, 64, 3), 200, np.uint8)
+    mask = np.ones((64, 64), bool)
+    box_norm = np.array([24, 24, 16, 16]) / 64.0  # a 16 px target in the middle
+    seen_cut = set()
+    for seed in range(40):
+        out, keep = simulate_borders(crop, mask, box_norm, 1.5, np.random.default_rng(seed))
+        assert (out[24:40, 24:40] == 200).all()  # never inside the target's box
+        assert np.array_equal(out[..., 0] == 0, ~keep)  # blackened exactly where the mask says padding
+        rows, cols = np.nonzero(keep)
+        # The kept frame lies within 1.5 target sides (24 px) of the box on every side.
+        assert rows.min() >= 24 - 24 and cols.min() >= 0 and rows.max() <= 39 + 24 and cols.max() <= 39 + 24
+        for side, cut in (("left", cols.min() > 0), ("top", rows.min() > 0), ("right", cols.max() < 63)):
+            if cut:
+                seen_cut.add(side)
+    assert seen_cut == {"left", "top", "right"}  # each side gets a border in some draws
+    assert (crop == 200).all()  # the input crop is left as it was
+
+
+def test_border_prob_zero_keeps_the_paper_stream():
+    from bdtrack.data.config import DataConfig, DatasetEntry
+    from bdtrack.data.processing import process_pair
+
+    frame = (np.random.default_rng(1).random((120, 160, 3)) * 255).astype(np.uint8)
+    box = np.array([60.0, 40.0, 30.0, 24.0])
+    cfg = DataConfig(datasets=(DatasetEntry("got10k"),), template_size=32, search_size=64)
+    a = process_pair(frame, box, frame, box, cfg, np.random.default_rng(5))
+    b = process_pair(frame, box, frame, box, cfg, np.random.default_rng(5))
+    assert np.array_equal(a["search"], b["search"])
+    bordered = DataConfig(datasets=(DatasetEntry("got10k"),), template_size=32, search_size=64, border_prob=1.0)
+
+    def padding(config: DataConfig) -> float:
+        pairs = [process_pair(frame, box, frame, box, config, np.random.default_rng(s)) for s in range(12)]
+        return float(np.mean([(~p["search_valid"]).mean() for p in pairs]))
+
+    assert padding(bordered) > padding(cfg) + 0.05

@@ -10,6 +10,7 @@ from bdtrack.cli.options import add_command
 _ACTION_MODULES = [
     "bdtrack.cli.data_check",
     "bdtrack.cli.data_synth",
+    "bdtrack.cli.data_stills",
 ]
 
 

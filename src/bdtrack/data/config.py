@@ -50,6 +50,12 @@ class DataConfig:
             (20) and visible boxes (5; pytracking's "more than 2·(1 + 1)").
         gap_increase: When no visible search frame lies within the gap, the gap grows by this much (5).
         prefetch_factor: Batches each DataLoader worker prepares ahead.
+        border_prob: Probability that a crop gets simulated frame borders (0, the paper): each side of the
+            crop, with probability ½, is cut to black at a margin of U(0, ``border_margin``)·sqrt(w·h)
+            from the target's box, as the tracker's crops are padded when the target is large in its frame
+            (a face in a QCIF clip, a van filling the view). Synthetic UAV scenes have small targets, so
+            without this a model never sees such padding before it meets real footage [departure].
+        border_margin: Largest margin of a simulated border, in target sides (1.5).
     """
 
     datasets: tuple[DatasetEntry, ...] = field(
@@ -82,6 +88,8 @@ class DataConfig:
     min_visible_frames: int = 5
     gap_increase: int = 5
     prefetch_factor: int = 2
+    border_prob: float = 0.0
+    border_margin: float = 1.5
 
     def __post_init__(self) -> None:
         if not self.datasets:
@@ -103,7 +111,9 @@ class DataConfig:
         for key in ("template_center_jitter", "template_scale_jitter", "search_center_jitter", "search_scale_jitter"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"data.{key}={getattr(self, key)} must not be negative")
-        for key in ("gray_prob", "joint_flip_prob", "crop_flip_prob"):
+        if not self.border_margin >= 0:
+            raise ConfigError(f"data.border_margin={self.border_margin} must not be negative")
+        for key in ("gray_prob", "joint_flip_prob", "crop_flip_prob", "border_prob"):
             if not 0.0 <= getattr(self, key) <= 1.0:
                 raise ConfigError(f"data.{key}={getattr(self, key)} is not a probability in [0, 1]")
         if not 0.0 <= self.brightness < 1.0:

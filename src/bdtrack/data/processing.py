@@ -81,6 +81,31 @@ def jittered_crop(
     return crop, mask, box_norm
 
 
+def simulate_borders(
+    crop: np.ndarray, mask: np.ndarray, box_norm: np.ndarray, margin: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Blackens the crop outside a random frame around the target (``data.border_prob``).
+
+    Each side, with probability ½, gets a border at U(0, ``margin``)·sqrt(w·h) from the box's edge (never
+    inside the box); pixels beyond it become 0 and leave the valid mask, as the tracker's padding does.
+    """
+    size = crop.shape[0]
+    x, y, w, h = (float(v) * size for v in box_norm)
+    side = math.sqrt(max(w * h, 0.0))
+    draws = rng.random(8)
+    edges = [0.0, 0.0, float(size), float(size)]  # left, top, right, bottom (crop pixels)
+    for i, (lo, hi) in enumerate(((x, None), (y, None), (None, x + w), (None, y + h))):
+        if draws[2 * i] < 0.5:
+            d = draws[2 * i + 1] * margin * side
+            edges[i] = max(0.0, lo - d) if lo is not None else min(float(size), hi + d)
+    left, top, right, bottom = (round(v) for v in edges)
+    keep = np.zeros((size, size), dtype=bool)
+    keep[max(top, 0) : max(bottom, 0), max(left, 0) : max(right, 0)] = True
+    crop = crop.copy()
+    crop[~keep] = 0
+    return crop, mask & keep
+
+
 def process_pair(
     template_frame: np.ndarray,
     template_box: np.ndarray,
@@ -114,6 +139,8 @@ def process_pair(
         ("search", search_frame, search_box, search_settings(cfg)),
     ):
         crop, mask, box_norm = jittered_crop(frame, box, settings, rng, cfg.crop_mode, cfg.patch_size)
+        if cfg.border_prob > 0 and rng.random() < cfg.border_prob:  # no draw at 0: the paper's stream stays
+            crop, mask = simulate_borders(crop, mask, box_norm, cfg.border_margin, rng)
         roll = roll_crop(rng, cfg.brightness, cfg.crop_flip_prob)
         image = to_float_rgb(crop, roll.brightness)
         if roll.flip:
