@@ -8,6 +8,8 @@
 # train sequences of other seeds): the commands are in src/bdtrack/assets/bdtrack_synth.md and
 # benchmarks/synth_results.sh.
 # The MBRV ablation is the same chain with train.mbrv=false (same seed, same budget).
+# The bundled weights predate the exit training below: they were trained with the paper's exit loss, so
+# add 'train.exit_loss=paper' 'train.deep_supervision={}' to reproduce them.
 name: synth_bundled
 model:
   name: bdtrack_synth
@@ -40,6 +42,14 @@ train:
   br_weight: 1.0e-4
   spar_weight: 1.0e+3
   spar_target: 0.4
+  # Exit training (docs/method.md, "Training the exit gates"): every depth 7..12 trained (deep
+  # supervision), the gates on a per-sample target (is the IoU here within exit_delta of full depth?),
+  # L_br at every supervised depth. The paper's recipe: exit_loss: paper, deep_supervision: {}. On a
+  # tight CPU budget fewer heads, e.g. {7: 1.0, 9: 1.0, 12: 1.0}: gates at depths without a head learn "go on".
+  deep_supervision: {7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}
+  exit_loss: oracle
+  exit_delta: 0.05
+  br_depths: every
   amp: bf16
   device: cpu
   threads: 1
