@@ -260,6 +260,15 @@ def test_bdtrack_and_peers_end_to_end_with_analysis(tmp_path, capsys):
         assert overall["sequences"] == 2 and overall["frames"] == 12
     assert scores["opencv-csrt"]["uav123"]["overall"]["auc"] > 0.5  # CSRT follows the square
     assert scores["bdtrack"]["uav123"]["exits"]["frames"] == 10
+    # The run record names the model, so the report knows what a frame costs: between 7 and 12 blocks.
+    from bdtrack.config import ModelConfig, from_dict
+    from bdtrack.evaluation.costs import frame_macs
+
+    record = json.loads((results / "bdtrack/uav123/eval_run.json").read_text())
+    assert record["exit_policy"] == "dynamic" and len(record["weights_fingerprint"]) == 16
+    model = from_dict(ModelConfig, record["model_config"])
+    gmacs = scores["bdtrack"]["uav123"]["gmacs_per_frame"]
+    assert frame_macs(model, 7, 1, 1) / 1e9 <= gmacs <= frame_macs(model, 12, 1, 5) / 1e9
     assert scores["opencv-csrt"]["uav123"]["speed"]["fps"] > 0
     assert set(scores["opencv-csrt"]["uav123"]["attributes"]) == {"SV", "FM", "CM", "MB"}
     for png in (

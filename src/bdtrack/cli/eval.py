@@ -1,8 +1,9 @@
 """``bdtrack eval --dataset NAME --root PATH``: one-pass evaluation of BDTrack or an OpenCV peer.
 
-Writes ``<seq>.txt``, ``<seq>_time.txt`` (and ``<seq>_exit.txt`` for BDTrack, ``<seq>_fallback.txt`` for
-OpenCV trackers) into ``--out`` (default ``results/<tracker>/<dataset>``), plus ``eval_run.json`` with
-what this call did. Score them with ``bdtrack analyze``.
+Writes ``<seq>.txt``, ``<seq>_time.txt`` (and ``<seq>_exit.txt`` for BDTrack, with ``<seq>_heads.txt``
+under the patience and confidence policies, ``<seq>_fallback.txt`` for OpenCV trackers) into ``--out``
+(default ``results/<tracker>/<dataset>``), plus ``eval_run.json`` with what this call did (for BDTrack
+also the exit policy, model config and weights fingerprint). Score them with ``bdtrack analyze``.
 """
 
 from __future__ import annotations
@@ -134,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bdtrack.config import to_dict
     from bdtrack.data.registry import get_dataset, resolve_root
-    from bdtrack.evaluation.runner import evaluate, parse_shard, shard
+    from bdtrack.evaluation.runner import evaluate, network_record, parse_shard, shard
     from bdtrack.utils.env import environment_info
     from bdtrack.utils.io import atomic_write_text
     from bdtrack.utils.threads import resolve_threads
@@ -184,6 +185,8 @@ def run(args: argparse.Namespace) -> int:
         "environment": environment_info(),
         **summary.as_dict(),
     }
+    if spec.kind == "bdtrack":
+        record.update(network_record(spec))  # exit policy, model config, weights fingerprint for analyze
     atomic_write_text(out / f"eval_run{suffix}.json", json.dumps(record, indent=2, default=str) + "\n")
 
     print(

@@ -97,11 +97,21 @@ class Speed:
 
 @dataclass
 class Exits:
-    """Executed Transformer blocks per tracked frame (init frames excluded)."""
+    """Executed Transformer blocks per tracked frame (init frames excluded).
+
+    Attributes:
+        frames: Tracked frames with an exit record.
+        mean: Mean blocks per frame.
+        histogram: Frames per block count.
+        head_calls: Mean head calls per frame (1 without ``<seq>_heads.txt`` files).
+        per_sequence: Mean blocks per frame of each sequence.
+    """
 
     frames: int
     mean: float
     histogram: dict[int, int]
+    head_calls: float = 1.0
+    per_sequence: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -116,6 +126,8 @@ class TrackerScore:
     exits: Exits | None = None
     fallbacks: int | None = None
     missing: list[str] = field(default_factory=list)
+    run: rf.RunRecord | None = None
+    gmacs: float | None = None
 
 
 def _absent(seq: Sequence) -> np.ndarray | None:
@@ -154,7 +166,8 @@ def score_results(
     missing: list[str] = []
     speed = Speed()
     inv_means: list[float] = []
-    exits: list[np.ndarray] = []
+    exits: dict[str, np.ndarray] = {}
+    heads: list[np.ndarray] = []
     fallbacks: list[float] = []
     for seq in usable:
         path = rf.find_result(result.folder, seq.name)
@@ -172,7 +185,14 @@ def score_results(
                 inv_means.append(float(np.mean(1.0 / positive)))
         e = rf.read_companion(path, "exit")
         if e is not None and len(e) > 1:
-            exits.append(e[1:])
+            exits[seq.name] = e[1:]
+            h = rf.read_companion(path, "heads")
+            if h is not None and len(h) != len(e):
+                raise ValueError(
+                    f"{result.tracker} on {result.dataset}: {seq.name} has {len(e)} exit lines and "
+                    f"{len(h)} head-call lines in {result.folder}; one of the two files is cut short"
+                )
+            heads.append(np.ones(len(e) - 1) if h is None else h[1:])
         f = rf.read_companion(path, "fallback")
         if f is not None:
             fallbacks.append(float(f.sum()))
@@ -193,10 +213,27 @@ def score_results(
         speed.fps_mean_inv = float(np.mean(inv_means))
     exit_stats = None
     if exits:
-        pooled = np.concatenate(exits).astype(int)
+        pooled = np.concatenate(list(exits.values())).astype(int)
         values, counts = np.unique(pooled, return_counts=True)
         exit_stats = Exits(
-            len(pooled), float(pooled.mean()), {int(v): int(c) for v, c in zip(values, counts, strict=True)}
+            len(pooled),
+            float(pooled.mean()),
+            {int(v): int(c) for v, c in zip(values, counts, strict=True)},
+            float(np.concatenate(heads).mean()),
+            {name: float(e.mean()) for name, e in exits.items()},
+        )
+    run = rf.read_run_record(result.folder)
+    gmacs = None
+    if run is not None and run.model_config is not None and exit_stats is not None:
+        from bdtrack.evaluation.costs import mean_frame_macs
+
+        gmacs = mean_frame_macs(run.model_config, run.exit_policy, exit_stats.histogram, exit_stats.head_calls) / 1e9
+    elif run is not None and exit_stats is not None:
+        log.info(
+            "%s on %s: its run record has no model config (written by an older bdtrack eval), so no GMACs; "
+            "rerun the same bdtrack eval command to rewrite the record (finished sequences are skipped)",
+            result.tracker,
+            result.dataset,
         )
     attributes = {s.name: s.attributes for s in usable if s.attributes}
     return TrackerScore(
@@ -210,6 +247,8 @@ def score_results(
         exits=exit_stats,
         fallbacks=int(sum(fallbacks)) if fallbacks else None,
         missing=missing,
+        run=run,
+        gmacs=gmacs,
     )
 
 
@@ -296,18 +335,19 @@ def latex_main(
 
 
 def markdown_detail(scores: list[TrackerScore], dataset: str) -> str:
-    """Per tracker on one dataset: AUC, OP50, OP75, Prec., Norm. Prec., both FPS numbers, blocks, fallbacks."""
+    """Per tracker on one dataset: AUC, OP50, OP75, Prec., Norm. Prec., both FPS numbers, blocks, network
+    GMACs per frame (BDTrack results whose run record names the model), fallbacks."""
     lines = [
         "| Tracker | Seqs | AUC | OP50 | OP75 | Prec. | Norm. Prec. | FPS (frames/time) | FPS (mean 1/t) "
-        "| Mean blocks | Fallbacks |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| Mean blocks | GMACs/frame | Fallbacks |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for s in (x for x in scores if x.dataset == dataset):
         m = s.summary
         lines.append(
             f"| {s.tracker} | {m.sequences}{'*' if s.missing else ''} | {_pct(m.auc)} | {_pct(m.op50)} | "
             f"{_pct(m.op75)} | {_pct(m.precision_20)} | {_pct(m.norm_precision)} | {_num(s.speed.fps)} | "
-            f"{_num(s.speed.fps_mean_inv)} | {_num(s.exits.mean, 2) if s.exits else '–'} | "
+            f"{_num(s.speed.fps_mean_inv)} | {_num(s.exits.mean, 2) if s.exits else '–'} | {_num(s.gmacs, 3)} | "
             f"{s.fallbacks if s.fallbacks is not None else '–'} |"
         )
     return "\n".join(lines)
@@ -352,6 +392,8 @@ def as_json(scores: list[TrackerScore]) -> dict:
             "attributes": {a: m.as_dict(curves=False) for a, m in s.attributes.items()},
             "speed": vars(s.speed),
             "exits": vars(s.exits) if s.exits else None,
+            "exit_policy": s.run.exit_policy if s.run else None,
+            "gmacs_per_frame": s.gmacs,
             "fallbacks": s.fallbacks,
             "missing": s.missing,
             "sequences": {

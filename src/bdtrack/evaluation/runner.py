@@ -116,6 +116,37 @@ def build_tracker(spec: TrackerSpec):
     return Tracker.from_weights(spec.weights, config, model=spec.model, device=spec.device, **options)
 
 
+def weights_fingerprint(net) -> str:
+    """A short hash of a network's tensors as float32, by name: the same weights give the same hash whatever
+    file or precision they were stored in and whatever exit threshold their config holds."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for key, value in sorted(net.state_dict().items()):
+        digest.update(key.encode())
+        digest.update(value.detach().float().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
+
+
+def network_record(spec: TrackerSpec) -> dict:
+    """What ``bdtrack eval`` records about a BDTrack spec's network, for ``bdtrack analyze``: the exit policy,
+    the model config and :func:`weights_fingerprint` (None for an untrained network: no weights to name)."""
+    from bdtrack.config import TrackConfig, apply_overrides, to_dict
+    from bdtrack.models.checkpoint import BUNDLED_WEIGHTS, load_model
+
+    if spec.kind != "bdtrack":
+        raise ValueError(f"tracker kind {spec.kind!r} has no BDTrack network to record")
+    config = apply_overrides(TrackConfig, TrackConfig(), list(spec.track_overrides))
+    trust = bool(dict(spec.options).get("trust_pickle", False))
+    net = load_model(spec.weights, model=spec.model, trust_pickle=trust)
+    trained = spec.weights is not None or BUNDLED_WEIGHTS.is_file()
+    return {
+        "exit_policy": config.exit_policy,
+        "model_config": to_dict(net.cfg),
+        "weights_fingerprint": weights_fingerprint(net) if trained else None,
+    }
+
+
 # ----------------------------------------------------------------------------------------------------
 # Jobs
 
@@ -140,6 +171,7 @@ class Outcome:
     fallbacks: int = 0
     mean_exit: float | None = None
     error: str = ""
+    mean_head_calls: float | None = None
 
 
 def make_job(seq: Sequence) -> Job:
@@ -195,6 +227,7 @@ def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", intege
     boxes: list[tuple[float, ...]] = []
     times: list[float] = []
     exits: list[int] = []
+    heads: list[int] = []
     fallbacks: list[int] = []
     try:
         frame = read_frame(job.frames[0], job.name)
@@ -203,6 +236,7 @@ def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", intege
         times.append(time.perf_counter() - start)
         boxes.append(job.init_box)
         exits.append(0)
+        heads.append(0)
         fallbacks.append(0)
         for path in job.frames[1:]:
             frame = read_frame(path, job.name)
@@ -211,6 +245,7 @@ def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", intege
             times.append(time.perf_counter() - start)
             boxes.append(result.box)
             exits.append(int(result.exit_layer))
+            heads.append(int(result.head_calls))
             fallbacks.append(int(kind == "opencv" and result.score == 0.0))
         rf.write_sequence(
             out_dir,
@@ -220,12 +255,17 @@ def run_sequence(tracker, job: Job, out_dir: Path, kind: str = "bdtrack", intege
             exits=exits if kind == "bdtrack" else None,
             fallbacks=fallbacks if kind == "opencv" else None,
             integer=integer,
+            heads=heads if kind == "bdtrack" else None,
         )
     except _errors() as err:
         log.error("sequence %s failed: %s", job.name, err)
         return Outcome(job.name, "failed", len(boxes), float(sum(times)), int(sum(fallbacks)), error=str(err))
-    mean_exit = float(np.mean(exits[1:])) if kind == "bdtrack" and len(exits) > 1 else None
-    return Outcome(job.name, "done", len(boxes), float(sum(times)), int(sum(fallbacks)), mean_exit)
+    bdtrack = kind == "bdtrack" and len(exits) > 1
+    mean_exit = float(np.mean(exits[1:])) if bdtrack else None
+    mean_heads = float(np.mean(heads[1:])) if bdtrack else None
+    return Outcome(
+        job.name, "done", len(boxes), float(sum(times)), int(sum(fallbacks)), mean_exit, mean_head_calls=mean_heads
+    )
 
 
 _WORKER: dict = {}
