@@ -6,6 +6,9 @@ mean difference A - B in points with a 95 % interval, the number of sequences A 
 the per-sequence differences. On a benchmark of 30 sequences a few points of mean AUC are often inside
 the interval: then the table's ranking is not a measured difference.
 
+The resampling is :func:`bdtrack.evaluation.bootstrap.paired_bootstrap` (``bdtrack analyze`` uses it to
+compare a dynamic exit policy with the fixed-depth curve).
+
 Usage: ``python benchmarks/paired_bootstrap.py ANALYSIS/scores.json TRACKER_A TRACKER_B [--dataset uav123]
 [--resamples 10000]``.
 """
@@ -18,17 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bdtrack.evaluation.bootstrap import paired_bootstrap
+
 METRICS = (("auc", "AUC"), ("precision_20", "P@20"))
-
-
-def paired_bootstrap(a: np.ndarray, b: np.ndarray, resamples: int = 10000, seed: int = 0) -> dict[str, float]:
-    """Mean of a - b with a 95 % percentile interval over resampled sequences."""
-    diff = np.asarray(a, np.float64) - np.asarray(b, np.float64)
-    rng = np.random.default_rng(seed)
-    means = diff[rng.integers(0, len(diff), (resamples, len(diff)))].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    wins = int((diff > 0).sum())
-    return {"diff": float(diff.mean()), "lo": float(lo), "hi": float(hi), "wins": wins, "sd": float(diff.std())}
 
 
 def main() -> None:

@@ -8,7 +8,11 @@ tracker's raw results in the standard format are scored the same way.
 Writes to ``--out``: ``table.md`` (paper layout, details, attributes), ``table.tex``, ``scores.json``,
 ``<dataset>_success.png`` / ``<dataset>_precision.png``, the same per attribute
 (``<dataset>_<ATTR>_success.png``), ``<dataset>_cle_<seq>.png`` for ``--cle-sequence``, and
-``<dataset>_exit_depths.png`` (the histogram of executed blocks) when the results carry exit files.
+``<dataset>_exit_depths.png`` (the histogram of executed blocks) when the results carry exit files, and
+for BDTrack results whose ``eval_run.json`` records the exit policy, ``<dataset>_depth_speed.png`` (AUC
+against mean blocks and against FPS: the ``fixed:k`` runs as a curve, the dynamic policies as points)
+with a table and a paired comparison against the curve in ``table.md`` (see
+:mod:`bdtrack.evaluation.depth`).
 """
 
 from __future__ import annotations
@@ -76,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bdtrack.data.registry import get_dataset, resolve_root
-    from bdtrack.evaluation import report
+    from bdtrack.evaluation import depth, report
     from bdtrack.evaluation.metrics import get_convention
     from bdtrack.utils.io import atomic_write_text
 
@@ -118,6 +122,10 @@ def run(args: argparse.Namespace) -> int:
             if table:
                 parts += [f"\n## {labels[d]}: {title} per attribute (sequences)\n", table]
     parts += ["\n## Speed\n", *(f"- {line}" for line in report.speed_lines(scores))]
+    runs = {d: depth.policy_runs(scores, d) for d in datasets}
+    for d in (d for d in datasets if runs[d]):
+        parts += [f"\n## {labels[d]}: accuracy against depth and speed (BDTrack exit policies)\n"]
+        parts += [depth.markdown_section(runs[d])]
     if any(s.missing for s in scores):
         parts.append("\n(*) scored on the sequences that have results (--allow-missing)")
     markdown = "\n".join(parts) + "\n"
@@ -127,7 +135,13 @@ def run(args: argparse.Namespace) -> int:
 
     plots: list[Path] = []
     if not args.no_plots:
-        from bdtrack.evaluation.plots import plot_center_error, plot_curves, plot_exit_histogram, tracker_colors
+        from bdtrack.evaluation.plots import (
+            plot_accuracy_cost,
+            plot_center_error,
+            plot_curves,
+            plot_exit_histogram,
+            tracker_colors,
+        )
 
         colors = tracker_colors(list(dict.fromkeys(s.tracker for s in scores)))
         for d in datasets:
@@ -148,6 +162,10 @@ def run(args: argparse.Namespace) -> int:
             if exits:
                 title = f"Exit depths on {labels[d]}"
                 plots.append(plot_exit_histogram(exits, title, out / f"{_slug(d)}_exit_depths.png"))
+            if runs[d]:
+                title = f"Accuracy against depth and speed on {labels[d]}"
+                path = out / f"{_slug(d)}_depth_speed.png"
+                plots.append(plot_accuracy_cost(*depth.plot_points(runs[d]), title, path))
         if args.cle_sequence:
             hits = [(s, q) for s in scores for q in s.sequences if q.name == args.cle_sequence]
             if not hits:

@@ -7,7 +7,7 @@ plots, curves sorted by that number. Titles follow the MATLAB kits: "Success plo
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +123,42 @@ def plot_exit_histogram(histograms: Mapping[str, Mapping[int, int]], title: str,
     ax.set_title(title)
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
+    try:
+        return _save(fig, Path(path))
+    finally:
+        plt.close(fig)
+
+
+def plot_accuracy_cost(
+    curves: Mapping[str, Sequence[tuple[str, float, float, float]]],
+    points: Sequence[tuple[str, float, float, float]],
+    title: str,
+    path: str | Path,
+) -> Path:
+    """Success AUC against mean executed blocks (left) and against FPS (right), in one PNG.
+
+    Args:
+        curves: Per curve name, its (label, mean blocks, FPS, AUC) points (the ``fixed:k`` runs, labelled k),
+            drawn as a line in the order given.
+        points: (label, mean blocks, FPS, AUC) of each dynamic policy, drawn as a labelled marker.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10.4, 4.2), sharey=True)
+    for ax, col, xlabel in ((axes[0], 1, "Mean executed blocks"), (axes[1], 2, "FPS (frames / tracker time)")):
+        for i, (name, pts) in enumerate(curves.items()):
+            usable = [p for p in pts if np.isfinite(p[col])]
+            if not usable:
+                continue
+            ax.plot([p[col] for p in usable], [100 * p[3] for p in usable], "-o", color=f"C{i}", label=name, ms=4)
+            for p in usable:
+                ax.annotate(p[0], (p[col], 100 * p[3]), textcoords="offset points", xytext=(3, -10), fontsize=7)
+        for j, p in enumerate(pt for pt in points if np.isfinite(pt[col])):
+            ax.plot([p[col]], [100 * p[3]], "*", ms=11, color=f"C{(len(curves) + j) % 10}", label=p[0])
+        ax.set_xlabel(xlabel)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("Success AUC (%)")
+    axes[1].legend(fontsize=7, loc="best")
+    fig.suptitle(title)
     try:
         return _save(fig, Path(path))
     finally:
