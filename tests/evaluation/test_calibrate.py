@@ -123,9 +123,49 @@ def test_calibrate_command(setup, tmp_path, capsys):
     assert main([*args, "--target-depth", "4", "--threads", "1"]) == 0
     text = capsys.readouterr().out
     assert "2 sequences, 22 tracked frames of uav123 (open loop)" in text and "| full depth |" in text
+    assert "exit safe: IoU >= IoU at full depth - 0.05" in text and "| all gates pooled |" in text
+    assert all(f"\n| {b} | 22 | " in text for b in range(2, 6))  # the gates in front of blocks 2 … 5
     _, _, meta = read_checkpoint(out)
     record = json.loads(meta["calibration"])
-    assert record["mean_depth"] <= 4.0 and meta["trained"] == "by a test"
+    assert record["mean_depth"] <= 4.0 and meta["trained"] == "by a test" and record["gate_roc_delta"] == 0.05
     assert load_model(out).cfg.exit_threshold == pytest.approx(record["threshold"], abs=1e-12)
     assert main([*args, "--target-depth", "1.5"]) == 1
     assert "target mean depth 1.5 lies outside" in capsys.readouterr().err
+
+
+def test_roc_auc_by_hand():
+    from bdtrack.evaluation.calibrate import roc_auc
+
+    assert roc_auc(np.array([0.1, 0.4, 0.35, 0.8]), np.array([0, 0, 1, 1], bool)) == 0.75
+    assert roc_auc(np.array([0.5, 0.5, 0.9]), np.array([1, 0, 0], bool)) == 0.25  # a tie counts one half
+    assert np.isnan(roc_auc(np.array([0.2, 0.3]), np.array([1, 1], bool)))
+
+
+def test_gate_roc_against_the_oracle_label_by_hand():
+    from bdtrack.evaluation.calibrate import GateROC, gate_roc
+
+    # IoU at depths 7, 8 and 9 (full); δ = 0.05: exit safe where IoU_k >= IoU_9 - 0.05.
+    ious = np.array(
+        [[0.8, 0.8, 0.8], [0.5, 0.7, 0.9], [0.9, 0.6, 0.6], [0.2, 0.86, 0.9], [np.nan, 0.5, 0.5]], np.float64
+    )
+    scores = np.array([[0.9, 0.5], [0.2, 0.7], [0.6, 0.4], [0.3, 0.6], [0.1, 0.1]])
+    gates, pooled = gate_roc(scores, ious, n_enf=7, delta=0.05)
+    # Gate before block 7: safe on frames 0 and 2, which it scores above 1 and 3. Before block 8: safe on
+    # 0, 2 and 3, all scored below the unsafe frame 1. Pooled: 11 of the 5 × 3 pairs ordered right.
+    assert gates == [GateROC(7, 4, 2, 1.0), GateROC(8, 4, 3, 0.0)]
+    assert pooled == pytest.approx(11 / 15)
+    with pytest.raises(ValueError, match=r"need IoUs of shape \(N, G \+ 1\)"):
+        gate_roc(scores, ious[:, :2], 7, 0.05)
+
+
+def test_record_ious_leave_out_invalid_and_absent_frames():
+    from bdtrack.evaluation.calibrate import SequenceRecord, record_ious
+
+    gt = np.array([[0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 0, 0]], np.float64)
+    boxes = np.zeros((4, 2, 4))
+    boxes[:, 0] = [0, 0, 10, 10]
+    boxes[:, 1] = [5, 0, 10, 10]  # half inside: IoU 50 / 150
+    absent = np.array([False, False, True, False])
+    got = record_ious(SequenceRecord("s", gt, absent, boxes, np.zeros((3, 1), np.float32)))
+    np.testing.assert_allclose(got[0], [1.0, 1 / 3], rtol=0, atol=1e-12)
+    assert np.isnan(got[1:]).all()  # frame 2 flagged absent, frame 3 without a valid box

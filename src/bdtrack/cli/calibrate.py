@@ -3,14 +3,15 @@
 Tracks the validation sequences once at full depth, recording every gate's score and the box at every
 exit depth, picks the threshold 1 − ε of the DEEM rule for a target mean depth (``--target-depth``) or a
 largest AUC drop against full depth (``--max-drop``, in points), and writes the same weights with that
-threshold in their model config (see :mod:`bdtrack.evaluation.calibrate`).
+threshold in their model config (see :mod:`bdtrack.evaluation.calibrate`). Also prints each gate's ROC AUC
+against the oracle exit label (exit safe = IoU ≥ IoU at full depth − ``--delta``).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from bdtrack.cli.options import add_command, add_device_argument, add_threads_argument
+from bdtrack.cli.options import UsageError, add_command, add_device_argument, add_threads_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,12 +36,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     goal.add_argument("--target-depth", type=float, help="the most accurate threshold with at most this mean depth")
     goal.add_argument("--max-drop", type=float, help="the fewest blocks with at most this AUC loss (points) vs full")
     p.add_argument("--out", required=True, help="the calibrated weights file (.safetensors or .pt)")
+    p.add_argument(
+        "--delta",
+        type=float,
+        help="the gates' ROC AUC is against 'exit safe' = IoU here >= IoU at full depth - DELTA (default: "
+        "training's train.exit_delta, 0.05)",
+    )
     add_device_argument(p)
     add_threads_argument(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
+
     import torch
 
     from bdtrack.data.registry import get_dataset, resolve_root
@@ -62,7 +71,10 @@ def run(args: argparse.Namespace) -> int:
         sequences = [s for s in sequences if s.name in set(wanted)]
     device = resolve_device(args.device)
     net = load_model(args.weights).to(device)
-    result = calibrate(net, sequences, args.target_depth, args.max_drop, device=str(device))
+    if args.delta is not None and not 0 <= args.delta <= 1:
+        raise UsageError(f"--delta {args.delta}: an IoU difference lies in [0, 1]")
+    delta = {} if args.delta is None else {"delta": args.delta}
+    result = calibrate(net, sequences, args.target_depth, args.max_drop, device=str(device), **delta)
     _, _, meta = read_checkpoint(args.weights)
     kept = {k: v for k, v in meta.items() if k not in ("format", "bdtrack_version", "model_config", "calibration")}
     out = save_calibrated(net, result, args.out, str(args.weights), kept)
@@ -75,5 +87,14 @@ def run(args: argparse.Namespace) -> int:
     print(row("full depth", result.full))
     print(row("current", result.current))
     print(row(f"chosen ({result.criterion})", result.chosen))
+    print(f"\nGates against the oracle label (exit safe: IoU >= IoU at full depth - {result.delta:g}), ROC AUC:")
+    print("| gate in front of block (blocks run) | frames | exit safe | ROC AUC |\n|---:|---:|---:|---:|")
+
+    def auc(v: float) -> str:
+        return f"{v:.3f}" if math.isfinite(v) else "– (one label only)"
+
+    for g in result.gates:
+        print(f"| {g.blocks} | {g.frames} | {g.safe} ({100 * g.safe / max(g.frames, 1):.0f} %) | {auc(g.auc)} |")
+    print(f"| all gates pooled | | | {auc(result.gate_auc)} |")
     print(f"wrote {out} (model.exit_eps = {1.0 - result.chosen.threshold:.6g}); check it with bdtrack eval")
     return 0

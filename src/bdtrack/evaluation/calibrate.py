@@ -9,6 +9,11 @@ crops. Check the chosen threshold with a closed-loop ``bdtrack eval``.
 
 The threshold is stored as ``model.exit_eps = 1 − θ`` in a new weights file, which every backend reads
 (the export manifest's exit rule comes from the model config).
+
+The same records say how well each gate tells a safe exit from an unsafe one (:func:`gate_roc`): the gate
+in front of block b (b blocks run) is scored against the oracle label of training, exit safe =
+IoU_b ≥ IoU_full − δ, by the ROC AUC of its score e over the held-out frames (frames whose ground truth
+is invalid or flagged absent left out).
 """
 
 from __future__ import annotations
@@ -23,14 +28,18 @@ import torch
 
 from bdtrack.config import TrackConfig
 from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
-from bdtrack.evaluation.metrics import Convention, get_convention, score_sequence, summarize
+from bdtrack.evaluation.metrics import Convention, get_convention, iou, score_sequence, summarize
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.exits import rule_depths
 from bdtrack.tracking.crops import crop_window
 from bdtrack.tracking.engine import EngineOutput, TorchEngine
 from bdtrack.tracking.tracker import Tracker
+from bdtrack.training.config import TrainConfig
 
 log = logging.getLogger(__name__)
+
+# The δ of training's oracle exit target (train.exit_delta), the default label the gates are scored against.
+ORACLE_DELTA: float = next(f.default for f in dataclasses.fields(TrainConfig) if f.name == "exit_delta")
 
 
 @dataclass
@@ -62,9 +71,27 @@ class Candidate:
     precision_20: float
 
 
+@dataclass(frozen=True)
+class GateROC:
+    """How well one gate's score separates safe exits from unsafe ones on held-out frames.
+
+    Attributes:
+        blocks: Blocks run in front of the gate (it decides whether block ``blocks`` runs, 0-based).
+        frames: Frames scored.
+        safe: Frames where exiting here is safe (IoU_blocks ≥ IoU_full − δ).
+        auc: ROC AUC of the gate's score for the safe label; NaN when every frame has the same label.
+    """
+
+    blocks: int
+    frames: int
+    safe: int
+    auc: float
+
+
 @dataclass
 class Calibration:
-    """The chosen threshold, the full-depth reference and every candidate tried (by threshold)."""
+    """The chosen threshold, the full-depth reference and every candidate tried (by threshold), and each
+    gate's ROC AUC against the oracle exit label (``gates``; ``gate_auc`` over every gate's frames pooled)."""
 
     chosen: Candidate
     full: Candidate
@@ -73,6 +100,63 @@ class Calibration:
     sequences: int
     frames: int
     criterion: str
+    gates: list[GateROC] = dataclasses.field(default_factory=list)
+    gate_auc: float = float("nan")
+    delta: float = ORACLE_DELTA
+
+
+def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the ROC curve of ``scores`` for the boolean ``labels``: the chance that a random positive
+    scores above a random negative, ties counting one half (the Mann–Whitney U over n₊·n₋). NaN when a
+    class is empty."""
+    scores = np.asarray(scores, np.float64).ravel()
+    labels = np.asarray(labels, bool).ravel()
+    if scores.shape != labels.shape:
+        raise ValueError(f"{scores.size} scores for {labels.size} labels")
+    pos, neg = int(labels.sum()), int((~labels).sum())
+    if pos == 0 or neg == 0:
+        return float("nan")
+    # Mid-ranks: tied scores share the mean of the ranks they span.
+    _, inverse, counts = np.unique(scores, return_inverse=True, return_counts=True)
+    ends = np.cumsum(counts)
+    mid = ends - (counts - 1) / 2.0
+    ranks = mid[inverse]
+    return float((ranks[labels].sum() - pos * (pos + 1) / 2.0) / (pos * neg))
+
+
+def gate_roc(scores: np.ndarray, ious: np.ndarray, n_enf: int, delta: float) -> tuple[list[GateROC], float]:
+    """Each gate's ROC AUC against the oracle exit label, and the AUC of every gate's frames pooled.
+
+    Args:
+        scores: (N, G) exit scores of the gates in front of blocks n_enf … n_enf + G − 1.
+        ious: (N, G + 1) IoU of the head at depths n_enf … n_enf + G (full depth last); rows with a NaN
+            are left out.
+        delta: The IoU an exit may lose against full depth (``train.exit_delta``).
+    """
+    scores = np.asarray(scores, np.float64)
+    ious = np.asarray(ious, np.float64)
+    if scores.ndim != 2 or ious.shape != (scores.shape[0], scores.shape[1] + 1):
+        raise ValueError(f"gate scores {scores.shape} need IoUs of shape (N, G + 1); got {ious.shape}")
+    keep = np.isfinite(ious).all(axis=1) & np.isfinite(scores).all(axis=1)
+    scores, ious = scores[keep], ious[keep]
+    safe = ious[:, :-1] >= ious[:, -1:] - delta
+    gates = [
+        GateROC(n_enf + j, len(scores), int(safe[:, j].sum()), roc_auc(scores[:, j], safe[:, j]))
+        for j in range(scores.shape[1])
+    ]
+    return gates, roc_auc(scores, safe)
+
+
+def record_ious(record: SequenceRecord) -> np.ndarray:
+    """(N − 1, D) IoU of each tracked frame's box at each exit depth; NaN where the ground truth is invalid
+    or flagged absent."""
+    gt = np.asarray(record.gt[1 : len(record.boxes)], np.float64)
+    out = np.stack([iou(record.boxes[1:, j], gt) for j in range(record.boxes.shape[1])], axis=1)
+    bad = ~valid_boxes(gt)
+    if record.absent is not None:
+        bad |= np.asarray(record.absent[1 : len(record.boxes)], bool)
+    out[bad] = np.nan
+    return out
 
 
 class EveryDepthEngine(TorchEngine):
@@ -178,8 +262,9 @@ def calibrate(
     device: str = "cpu",
     convention: str | Convention = "bdtrack",
     count: int = 100,
+    delta: float = ORACLE_DELTA,
 ) -> Calibration:
-    """Picks the exit threshold on ``sequences`` by one of two criteria.
+    """Picks the exit threshold on ``sequences`` by one of two criteria, and scores the gates.
 
     Args:
         target_depth: The most accurate threshold (AUC, then fewer blocks) whose mean depth is at most this.
@@ -187,6 +272,8 @@ def calibrate(
             below full depth's.
         track_config: Crop and window settings (the exit policy is ignored).
         count: Thresholds tried, at most.
+        delta: δ of the oracle exit label the gates' ROC AUC is measured against (default: training's
+            ``train.exit_delta`` default).
     """
     if (target_depth is None) == (max_drop is None):
         raise ValueError("give exactly one of target_depth and max_drop")
@@ -226,7 +313,10 @@ def calibrate(
         chosen = min(fits, key=lambda c: (c.mean_depth, -c.auc))  # full depth always fits
         criterion = f"fewest blocks with AUC >= full depth's - {max_drop:g} points"
     frames = sum(len(r.scores) for r in records)
-    return Calibration(chosen, full, current, candidates, len(records), frames, criterion)
+    gates, pooled = gate_roc(
+        np.concatenate([r.scores for r in records]), np.concatenate([record_ious(r) for r in records]), cfg.n_enf, delta
+    )
+    return Calibration(chosen, full, current, candidates, len(records), frames, criterion, gates, pooled, delta)
 
 
 def calibrated_copy(net: BDTrackNet, threshold: float) -> BDTrackNet:
@@ -256,6 +346,8 @@ def save_calibrated(
         "previous_threshold": net.cfg.exit_threshold,
         "sequences": result.sequences,
         "frames": result.frames,
+        "gate_roc_auc": result.gate_auc if np.isfinite(result.gate_auc) else None,
+        "gate_roc_delta": result.delta,
         "source_weights": source,
         "open_loop": True,
     }
