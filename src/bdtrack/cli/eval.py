@@ -55,7 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
     p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
     p.add_argument(
-        "--exit-policy", default="dynamic", type=exit_policy_value, help="dynamic, full or fixed:k (default: dynamic)"
+        "--exit-policy",
+        default="dynamic",
+        type=exit_policy_value,
+        help="dynamic, full, fixed:k, patience:t or confidence:s (default: dynamic)",
     )
     p.add_argument(
         "-o",
