@@ -4,5 +4,8 @@ reports and plots. See ``docs/evaluation.md``.
 Modules: :mod:`~bdtrack.evaluation.benchmarks` (``BENCHMARKS``), :mod:`~bdtrack.evaluation.runner`
 (``evaluate``), :mod:`~bdtrack.evaluation.peers` (``OpenCVTracker``), :mod:`~bdtrack.evaluation.metrics`
 (``score_sequence``, ``summarize``, ``CONVENTIONS``), :mod:`~bdtrack.evaluation.results` (result files),
-:mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`.
+:mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`; for the exit policies
+:mod:`~bdtrack.evaluation.costs` (MACs per frame), :mod:`~bdtrack.evaluation.depth` (accuracy against depth
+and speed, the comparison with fixed depth), :mod:`~bdtrack.evaluation.bootstrap` and
+:mod:`~bdtrack.evaluation.calibrate` (the exit threshold, the gates' ROC AUC).
 """
