@@ -42,7 +42,7 @@ def setup(tmp_path_factory):
 
 
 def _track(net, seq, policy):
-    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy))
+    tracker = Tracker.from_net(net, TrackConfig.one_pass(exit_policy=policy), backend="torch")
     tracker.initialize(seq.frame(0), tuple(seq.boxes[0]))
     results = [tracker.track(seq.frame(i)) for i in range(1, len(seq.frames))]
     return np.array([tuple(seq.boxes[0])] + [r.box for r in results]), [r.exit_layer for r in results]
@@ -52,7 +52,7 @@ def test_recorded_depths_agree_with_the_tracker(setup):
     net, sequences, _ = setup
     seq = sequences[0]
     engine = EveryDepthEngine(net)
-    rec = record_sequence(Tracker(engine, TrackConfig(exit_policy="full"), 32, 64), engine, seq)
+    rec = record_sequence(Tracker(engine, TrackConfig.one_pass(exit_policy="full"), 32, 64), engine, seq)
     assert rec.boxes.shape == (12, 5, 4) and rec.scores.shape == (11, 4)  # depths 2..6, gates 2..5
     full, _ = _track(net, seq, "full")
     np.testing.assert_allclose(rec.boxes[:, -1], full, rtol=0, atol=1e-9)
@@ -69,7 +69,7 @@ def test_thresholds_and_criteria(setup, tmp_path):
     net, sequences, _ = setup
     conv = get_convention("bdtrack")
     engine = EveryDepthEngine(net)
-    tracker = Tracker(engine, TrackConfig(exit_policy="full"), 32, 64)
+    tracker = Tracker(engine, TrackConfig.one_pass(exit_policy="full"), 32, 64)
     records = [record_sequence(tracker, engine, s) for s in sequences]
     thresholds = candidate_thresholds(records, 1.0, count=10)
     assert len(thresholds) == 12 and thresholds == sorted(thresholds)

@@ -270,7 +270,10 @@ def calibrate(
         target_depth: The most accurate threshold (AUC, then fewer blocks) whose mean depth is at most this.
         max_drop: The threshold of fewest mean blocks whose AUC is at most this many points (percent)
             below full depth's.
-        track_config: Crop and window settings (the exit policy is ignored).
+        track_config: Crop and window settings (the exit policy is ignored). Default: the paper's
+            one-pass decode (:meth:`TrackConfig.one_pass`): every depth's box is decoded from the same
+            crop as the argmax cell, which is what the recording can reproduce exactly; the size penalty
+            and the score-weighted size update of the default tracker depend on the track's history.
         count: Thresholds tried, at most.
         delta: δ of the oracle exit label the gates' ROC AUC is measured against (default: training's
             ``train.exit_delta`` default).
@@ -286,7 +289,7 @@ def calibrate(
         raise ValueError(f"largest AUC drop {max_drop} must not be negative")
     conv = get_convention(convention)
     engine = EveryDepthEngine(net, device)
-    track_config = dataclasses.replace(track_config or TrackConfig(), exit_policy="full")
+    track_config = dataclasses.replace(track_config or TrackConfig.one_pass(), exit_policy="full")
     tracker = Tracker(engine, track_config, cfg.template_size, cfg.search_size)
     records = []
     for seq in sequences:
