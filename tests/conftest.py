@@ -22,6 +22,19 @@ def tiny_model_config(**overrides: object) -> ModelConfig:
     return ModelConfig(**base)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _export_cache(tmp_path_factory):
+    """Exports of backend auto (the default) go to a folder of this test session, not the user's cache;
+    set in the environment so that CLI subprocesses use it too."""
+    previous = os.environ.get("BDTRACK_CACHE_DIR")
+    os.environ["BDTRACK_CACHE_DIR"] = str(tmp_path_factory.mktemp("bdtrack-cache"))
+    yield
+    if previous is None:
+        os.environ.pop("BDTRACK_CACHE_DIR", None)
+    else:
+        os.environ["BDTRACK_CACHE_DIR"] = previous
+
+
 @pytest.fixture
 def tiny_cfg() -> ModelConfig:
     return tiny_model_config()

@@ -63,7 +63,7 @@ def test_shared_flags_mean_the_same_in_every_command(flag):
         elif flag == "--device":
             assert action.help.startswith("where the PyTorch network runs: auto (CUDA when available"), path
         elif flag == "--backend":
-            assert tuple(action.choices) == options.BACKENDS and action.default == "torch", path
+            assert tuple(action.choices) == options.BACKENDS and action.default == "auto", path
         elif flag == "--precision":
             assert tuple(action.choices) == options.PRECISIONS and action.default == "fp32", path
         else:

@@ -42,7 +42,7 @@ def setup(tmp_path_factory):
 
 
 def _track(net, seq, policy):
-    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy))
+    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), backend="torch")
     tracker.initialize(seq.frame(0), tuple(seq.boxes[0]))
     results = [tracker.track(seq.frame(i)) for i in range(1, len(seq.frames))]
     return np.array([tuple(seq.boxes[0])] + [r.box for r in results]), [r.exit_layer for r in results]

@@ -45,7 +45,7 @@ def test_spread_gates_make_exits_vary():
     clip = MovingTargetClip(16, (240, 320), (40, 30), seed=1)
 
     def exits():
-        tracker = Tracker.from_net(net, TrackConfig())
+        tracker = Tracker.from_net(net, TrackConfig(), backend="torch")
         tracker.initialize(clip.frame(0), clip.box(0))
         return {tracker.track(clip.frame(i)).exit_layer for i in range(1, len(clip))}
 

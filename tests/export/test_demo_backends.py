@@ -8,7 +8,7 @@ from bdtrack.models import build_model
 from bdtrack.models.checkpoint import save_model
 
 
-@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino", "auto"])
 def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
     weights = save_model(build_model(tiny_model_config()).eval(), tmp_path / "tiny.safetensors")
     out = tmp_path / "demo"
@@ -17,7 +17,12 @@ def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
     args += ["--backend", backend, "--export-dir", str(tmp_path / "export")]
     assert main(args) == 0
     printed = capsys.readouterr().out
-    assert f"backend {backend}, precision fp32" in printed
+    if backend == "auto":
+        folder = tmp_path / "export"
+        why = f"OpenVINO is installed, the fastest CPU runtime here; exported the network to {folder}"
+        assert f"backend openvino (auto: {why}), precision fp32" in printed
+    else:
+        assert f"backend {backend}, precision fp32" in printed
     assert "| BDTrack (dynamic)" in printed and "| BDTrack (full)" in printed
     assert (tmp_path / "export" / "manifest.json").is_file()
     for name in ("demo.mp4", "success.png", "precision.png", "results/bdtrack_dynamic/demo.txt"):
@@ -34,6 +39,6 @@ def test_demo_refuses_an_unknown_backend(capsys):
 
 def test_the_cli_offers_the_backends_that_exist():
     from bdtrack.cli.options import BACKENDS as CLI_BACKENDS
-    from bdtrack.tracking.engines_export import BACKENDS
+    from bdtrack.tracking.backend import BACKENDS
 
     assert CLI_BACKENDS == BACKENDS

@@ -35,7 +35,7 @@ def _run(tracker, clip):
 
 @pytest.fixture(scope="module")
 def torch_run(net):
-    return _run(Tracker.from_net(net, TrackConfig()), test_clip())
+    return _run(Tracker.from_net(net, TrackConfig(), backend="torch"), test_clip())
 
 
 @pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
@@ -52,7 +52,7 @@ def test_fp32_backends_track_like_pytorch(net, export_dir, torch_run, backend):
 @pytest.mark.parametrize("policy", ["full", "fixed:3", "fixed:40"])
 def test_fixed_policies_match_pytorch(net, export_dir, backend, policy):
     clip = test_clip(6)
-    ref = _run(Tracker.from_net(net, TrackConfig(exit_policy=policy)), clip)
+    ref = _run(Tracker.from_net(net, TrackConfig(exit_policy=policy), backend="torch"), clip)
     got = _run(Tracker.from_net(net, TrackConfig(exit_policy=policy), backend=backend, export_dir=export_dir), clip)
     assert got[1] == ref[1] == [min(40, 6) if policy != "fixed:3" else 3] * 5
     assert min(box_iou(a, b) for a, b in zip(got[0], ref[0], strict=True)) >= 0.99
@@ -131,7 +131,7 @@ def test_onnxruntime_refuses_bf16_and_openvino_ir(net, tmp_path, ir_dir):
 
 
 def test_bad_arguments_name_the_value(net, export_dir):
-    with pytest.raises(ValueError, match="backend 'tensorrt' is not one of torch, onnxruntime, openvino"):
+    with pytest.raises(ValueError, match="backend 'tensorrt' is not one of auto, torch, onnxruntime, openvino"):
         Tracker.from_net(net, TrackConfig(), backend="tensorrt")
     with pytest.raises(ExportError, match="depth 1"):
         Tracker.from_net(net, TrackConfig(exit_policy="fixed:1"), backend="openvino", export_dir=export_dir)

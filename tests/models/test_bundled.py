@@ -40,7 +40,7 @@ def test_bundled_model_follows_the_demo_target(policy):
     untrained = build_model(bundled.cfg).eval()
     aucs = {}
     for name, net in (("bundled", bundled), ("untrained", untrained)):
-        tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy))
+        tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), backend="torch")
         tracker.initialize(clip.frames[0], clip.boxes[0])
         boxes = [clip.boxes[0]] + [tracker.track(frame).box for frame in clip.frames[1:]]
         aucs[name] = score_sequence(np.asarray(boxes), clip.boxes, name="demo").auc

@@ -22,7 +22,7 @@ def _windows(rng, hw, n=25):
 
 @pytest.mark.parametrize("color", ["bgr", "rgb"])
 def test_search_crop_equals_converting_the_frame_first(color):
-    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig(color=color))
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig(color=color), backend="torch")
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, (90, 130, 3), dtype=np.uint8)
     for win in _windows(rng, frame.shape[:2]):
@@ -32,7 +32,7 @@ def test_search_crop_equals_converting_the_frame_first(color):
 
 
 def test_other_frames_take_the_general_path_with_the_same_result():
-    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), backend="torch")
     rng = np.random.default_rng(1)
     frame = rng.integers(0, 256, (90, 130, 3), dtype=np.uint8)
     win = next(_windows(rng, frame.shape[:2]))
@@ -45,7 +45,7 @@ def test_other_frames_take_the_general_path_with_the_same_result():
 
 
 def test_the_crop_buffer_is_reused():
-    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), backend="torch")
     frame = np.random.default_rng(2).integers(0, 256, (90, 130, 3), dtype=np.uint8)
     tracker.initialize(frame, (40, 30, 20, 16))
     seen = []
@@ -60,7 +60,7 @@ def test_decode_gives_the_same_box_as_the_array_formula():
     from bdtrack.tracking.crops import clip_box, cxcywh_norm_to_image
     from bdtrack.tracking.engine import EngineOutput
 
-    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), backend="torch")
     tracker._box = np.array([40.0, 30.0, 20.0, 16.0])
     rng = np.random.default_rng(5)
     window = None

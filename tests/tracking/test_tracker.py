@@ -12,7 +12,7 @@ from bdtrack.tracking import InvalidBoxError, InvalidFrameError, Tracker, TrackR
 
 @pytest.fixture
 def tracker():
-    return Tracker.from_net(build_model(tiny_model_config()), TrackConfig())
+    return Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), backend="torch")
 
 
 def _frame(h=120, w=160, seed=0):
@@ -32,8 +32,8 @@ def test_track_result_and_opencv_api(tracker):
 
 def test_bgr_and_rgb_inputs_agree(tiny_cfg):
     net = build_model(tiny_cfg)
-    bgr = Tracker.from_net(net, TrackConfig(color="bgr"))
-    rgb = Tracker.from_net(net, TrackConfig(color="rgb"))
+    bgr = Tracker.from_net(net, TrackConfig(color="bgr"), backend="torch")
+    rgb = Tracker.from_net(net, TrackConfig(color="rgb"), backend="torch")
     f = _frame()
     bgr.initialize(f, (40, 30, 20, 16))
     rgb.initialize(f[:, :, ::-1].copy(), (40, 30, 20, 16))
@@ -118,7 +118,7 @@ def test_a_degenerate_network_output_keeps_the_previous_box(tiny_cfg):
     net = build_model(tiny_cfg)
     with torch.no_grad():
         net.box_head.conv5_offset.bias.fill_(float("nan"))
-    t = Tracker.from_net(net)
+    t = Tracker.from_net(net, backend="torch")
     t.initialize(_frame(), (40, 30, 20, 16))
     assert t.track(_frame()).box == (40.0, 30.0, 20.0, 16.0)
 
@@ -127,8 +127,8 @@ def test_ostrack_map_back_differs_by_the_origin_rounding(tiny_cfg):
     # Box centre 205.3: the search crop (side ceil(sqrt(10·10)·4) = 40) starts at round(185.3) = 185, while
     # OSTrack maps back through 205.3 − 20 = 185.3: the same prediction lands 0.3 px apart.
     net = build_model(tiny_cfg)
-    a = Tracker.from_net(net, TrackConfig(map_back="crop", hann_window=False))
-    b = Tracker.from_net(net, TrackConfig(map_back="ostrack", hann_window=False))
+    a = Tracker.from_net(net, TrackConfig(map_back="crop", hann_window=False), backend="torch")
+    b = Tracker.from_net(net, TrackConfig(map_back="ostrack", hann_window=False), backend="torch")
     f = _frame(400, 400)
     for t in (a, b):
         t.initialize(f, (200.3, 200.0, 10.0, 10.0))
@@ -141,7 +141,7 @@ def test_ostrack_map_back_differs_by_the_origin_rounding(tiny_cfg):
 def test_torch_bf16_warns_on_a_cpu_without_bf16_kernels(monkeypatch, caplog, units):
     monkeypatch.setattr("bdtrack.tracking.engine.torch_cpu_bf16", lambda: units)
     with caplog.at_level("WARNING", logger="bdtrack.tracking.engine"):
-        Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), precision="bf16")
+        Tracker.from_net(build_model(tiny_model_config()), TrackConfig(), precision="bf16", backend="torch")
     warned = [r.getMessage() for r in caplog.records if "no fast bf16 kernels" in r.getMessage()]
     assert len(warned) == (0 if units else 1)
     if warned:
@@ -156,8 +156,8 @@ def test_head_policies_track_with_torch_and_are_refused_by_exported_backends(tin
     # confidence:1.0 never passes: all 6 blocks, checks at depths 2..5 and the head at 6 (5 head calls),
     # and the same box as full depth.
     full, never = (
-        Tracker.from_net(net, TrackConfig(exit_policy="full")),
-        Tracker.from_net(net, TrackConfig(exit_policy="confidence:1.0")),
+        Tracker.from_net(net, TrackConfig(exit_policy="full"), backend="torch"),
+        Tracker.from_net(net, TrackConfig(exit_policy="confidence:1.0"), backend="torch"),
     )
     for t in (full, never):
         t.initialize(f, (40, 30, 20, 16))

@@ -137,8 +137,10 @@ def run(args: argparse.Namespace) -> int:
         makers[f"OpenCV {name.upper()}"] = lambda name=name: OpenCVTracker(name)
 
     runs: dict[str, dict[str, tuple]] = {tracker: {} for tracker in makers}
+    backend = None
     for tracker_name, make in makers.items():
         tracker = make()
+        backend = backend or getattr(tracker, "backend", None)
         for seq_name, frames, gt, _ in sequences:
             runs[tracker_name][seq_name] = _run_tracker(tracker, frames, gt[0])
 
@@ -167,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     boxes = {tracker: np.asarray(per_seq[video_seq][0]) for tracker, per_seq in runs.items()}
     write_video(frames, boxes, gt, out / "demo.mp4", fps=25)
 
-    print(f"model: {source}; backend {args.backend}, precision {args.precision}, {threads} thread(s)")
+    print(f"model: {source}; {backend.describe()}, precision {args.precision}, {threads} thread(s)")
     print("score convention: bdtrack (success AUC over 21 thresholds, precision at 20 px); FPS: track() calls")
     print(f"| {'tracker':<20} | {'AUC':>5} | {'P@20':>5} | {'FPS':>7} | {'mean blocks':>11} |")
     print(f"|{'-' * 22}|{'-' * 7}|{'-' * 7}|{'-' * 9}|{'-' * 13}|")

@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 from bdtrack.cli.options import (
     UsageError,
@@ -25,6 +26,9 @@ from bdtrack.cli.options import (
     positive_int,
     tracker_value,
 )
+
+if TYPE_CHECKING:
+    from bdtrack.evaluation.runner import TrackerSpec
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -107,6 +111,24 @@ def tracker_spec(args: argparse.Namespace, threads: int):
     return TrackerSpec("bdtrack", "", args.weights, tuple(overrides), args.device, args.model, tuple(options))
 
 
+def resolve_backend(spec: TrackerSpec) -> tuple[TrackerSpec, str | None]:
+    """``spec`` with backend ``auto`` replaced by what it picks here, and the line saying it (None for a
+    tracker without a network). The choice is made once, in this process, so that every worker runs the
+    same backend and reuses one export from the cache."""
+    import dataclasses
+
+    from bdtrack.evaluation.runner import build_tracker
+
+    options = dict(spec.options)
+    if spec.kind != "bdtrack":
+        return spec, None
+    if options.get("backend") != "auto":
+        return spec, f"backend {options.get('backend')}"
+    choice = build_tracker(spec).backend
+    options["backend"] = choice.backend
+    return dataclasses.replace(spec, options=tuple(options.items())), choice.describe()
+
+
 @contextlib.contextmanager
 def _sigterm_exits(out) -> Iterator[None]:
     """SIGTERM (``timeout``, schedulers) unwinds like Ctrl-C: the runner ends its workers, finished
@@ -157,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
         sequences = shard(sequences, i, n)
         suffix = f"_shard{i}of{n}"
     out = Path(args.out) if args.out else Path("results") / (args.name or spec.label) / args.dataset
+    spec, backend_line = resolve_backend(spec)
+    if backend_line:
+        print(f"{backend_line}, precision {args.precision}", flush=True)
     with _sigterm_exits(out):
         summary = evaluate(
             sequences,
@@ -177,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
         "split": split,
         "shard": args.shard,
         "tracker_spec": to_dict(spec),
+        "backend": backend_line,
         "int_results": args.int_results,
         "workers": args.workers,
         "threads": threads,

@@ -11,8 +11,8 @@ import argparse
 import textwrap
 from pathlib import Path
 
-# bdtrack.tracking.engines_export.BACKENDS, spelled out here so that parsing does not import torch
-BACKENDS = ("torch", "onnxruntime", "openvino")
+# bdtrack.tracking.backend.BACKENDS, spelled out here so that parsing does not import torch
+BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16")
 
 # Exit statuses of every command (also in ``bdtrack --help``).
@@ -171,9 +171,11 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
     """``--backend``, ``--precision`` (and ``--export-dir``), as ``Tracker.from_weights`` takes them."""
     p.add_argument(
         "--backend",
-        default="torch",
+        default="auto",
         choices=BACKENDS,
-        help="what runs the network (exported backends export it on first use and cache it; default: torch)",
+        help="what runs the network: auto = OpenVINO on the CPU when it is installed and the network exports, "
+        "else PyTorch (the command prints which and why); exported backends export the network on first use "
+        "and cache it (default: auto)",
     )
     p.add_argument("--precision", default="fp32", choices=PRECISIONS, help="network precision (default: fp32)")
     add_export_dir_argument(p)
@@ -190,7 +192,7 @@ def check_network_options(args: argparse.Namespace) -> None:
         return
     given = [f"--weights {args.weights}"] if args.weights else []
     given += [f"--export-dir {args.export_dir}"] if args.export_dir else []
-    given += [f"--backend {args.backend}"] if args.backend != "torch" else []
+    given += [f"--backend {args.backend}"] if args.backend != "auto" else []
     given += [f"--precision {args.precision}"] if args.precision != "fp32" else []
     if given:
         raise UsageError(f"{', '.join(given)} given, but --tracker {args.tracker} has no network")

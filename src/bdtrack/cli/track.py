@@ -115,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         stack.callback(source.close)
         tracker = build(args, threads)
+        if getattr(tracker, "backend", None) is not None:
+            print(f"{tracker.backend.describe()}, precision {args.precision}")
         stop = stack.enter_context(stop_on_signals())
         boxes = stack.enter_context(BoxWriter(args.boxes)) if args.boxes else None
         writer = stack.enter_context(VideoWriter(args.out, source.fps)) if args.out else None

@@ -18,7 +18,15 @@ INSTALL_HINT = "pip install 'bdtrack[export]'"
 
 
 class MissingDependencyError(RuntimeError):
-    """An optional package needed for export or an exported runtime is not installed."""
+    """An optional package needed for export or an exported runtime is not installed.
+
+    Attributes:
+        module: The package's module name (``onnx``, ``onnxruntime``, ``openvino``).
+    """
+
+    def __init__(self, message: str, module: str = "") -> None:
+        super().__init__(message)
+        self.module = module
 
 
 def require(module: str, what: str) -> ModuleType:
@@ -33,7 +41,8 @@ def require(module: str, what: str) -> ModuleType:
     except ImportError as err:
         raise MissingDependencyError(
             f"{what} needs the Python package {module!r}, which is not installed ({err}); "
-            f"install the export extras: {INSTALL_HINT}"
+            f"install the export extras: {INSTALL_HINT}",
+            module,
         ) from None
 
 

@@ -112,7 +112,8 @@ def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -
         for b, g in net.exit_gates.items()
     ]
     try:
-        tracker = Tracker.from_net(net, TrackConfig(exit_policy="full"), device=str(next(net.parameters()).device))
+        device = str(next(net.parameters()).device)
+        tracker = Tracker.from_net(net, TrackConfig(exit_policy="full"), device=device, backend="torch")  # hooks
         tracker.initialize(clip.frame(0), clip.box(0))
         for i in range(1, len(clip)):
             tracker.track(clip.frame(i))

@@ -35,7 +35,7 @@ from bdtrack.tracking.engine import EngineOutput
 
 log = logging.getLogger(__name__)
 
-BACKENDS = ("torch", "onnxruntime", "openvino")
+EXPORTED = ("onnxruntime", "openvino")
 
 
 @dataclass
@@ -241,13 +241,24 @@ def cache_root() -> Path:
     return Path(base) / "bdtrack" / "exports"
 
 
+def export_folder(
+    net: Any, export_dir: str | Path | None = None, runtime_format: str = "onnx", digest: str | None = None
+) -> Path:
+    """``export_dir``, or the cache folder of ``net``: named by the hash of its config and weights
+    (:func:`~bdtrack.export.manifest.weights_sha256`), so that one network is exported once for every run
+    and precision (fp32 and bf16 are compile-time choices of the same graphs)."""
+    if export_dir is not None:
+        return Path(export_dir)
+    return cache_root() / f"{(digest or weights_sha256(net))[:20]}-{runtime_format}"
+
+
 def ensure_export(net: Any, export_dir: str | Path | None = None, runtime_format: str = "onnx") -> Manifest:
     """The export of ``net`` in ``export_dir`` (or the cache), written first when missing or stale.
 
     A given ``export_dir`` that holds an export of other weights is an error rather than overwritten.
     """
     digest = weights_sha256(net)
-    folder = Path(export_dir) if export_dir is not None else cache_root() / f"{digest[:20]}-{runtime_format}"
+    folder = export_folder(net, export_dir, runtime_format, digest)
     if (folder / "manifest.json").is_file():
         try:
             manifest = read_manifest(folder)
@@ -299,7 +310,7 @@ def build_export_engine(
     elif backend == "openvino":
         from bdtrack.tracking.engines_openvino import OpenVinoGraphs as runtime_cls
     else:
-        raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+        raise ValueError(f"exported backend {backend!r} is not one of {', '.join(EXPORTED)}")
     _graph_policy(exit_policy)
     runtime_cls.check(precision)
     if net is None:

@@ -18,8 +18,9 @@ import torch
 
 from bdtrack.config import TrackConfig
 from bdtrack.models.head import hann_window
+from bdtrack.tracking.backend import EXPORTED, BackendChoice, build_engine
 from bdtrack.tracking.crops import CropWindow, clip_box, crop_window, cxcywh_norm_to_image, warp_crop
-from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
+from bdtrack.tracking.engine import Engine, EngineOutput
 from bdtrack.tracking.frames import check_box, to_rgb
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,8 @@ class Tracker:
         self, engine: Engine, config: TrackConfig | None = None, template_size: int = 128, search_size: int = 256
     ) -> None:
         self.engine = engine
+        # What runs the network and why (set by from_net; a tracker built on an engine names none).
+        self.backend: BackendChoice | None = None
         self.config = config or TrackConfig()
         self.template_size = template_size
         self.search_size = search_size
@@ -76,24 +79,21 @@ class Tracker:
         config: TrackConfig | None = None,
         device: str = "cpu",
         precision: str = "fp32",
-        backend: str = "torch",
+        backend: str = "auto",
         export_dir: str | Path | None = None,
         threads: int | None = None,
     ) -> Tracker:
-        """A tracker running ``net`` in ``backend``: ``torch``, or ``onnxruntime``/``openvino`` on an export
-        of it (written to ``export_dir``, or to the cache, on first use; see ``docs/deployment.md``).
-        ``threads`` are the exported backend's inference threads (None: its default, all cores); PyTorch's
-        are per process (``bdtrack.utils.threads.set_threads``)."""
+        """A tracker running ``net`` in ``backend``: ``auto`` (OpenVINO on the CPU when it is installed and
+        the network exports, else PyTorch; :mod:`bdtrack.tracking.backend`), ``torch``, or
+        ``onnxruntime``/``openvino`` on an export of it (written to ``export_dir``, or to the cache, on first
+        use; see ``docs/deployment.md``). What runs it, and why, is :attr:`backend`. ``threads`` are the
+        exported backend's inference threads (None: its default, all cores); PyTorch's are per process
+        (``bdtrack.utils.threads.set_threads``)."""
         config = config or TrackConfig()
-        if backend == "torch":
-            engine = TorchEngine(net, device, config.exit_policy, precision)
-        else:
-            from bdtrack.tracking.engines_export import build_export_engine
-
-            if torch.device(device).type != "cpu":
-                raise ValueError(f"backend {backend!r} runs on the CPU; device {device!r} was asked for")
-            engine = build_export_engine(net, backend, precision, config.exit_policy, export_dir, threads=threads)
-        return cls(engine, config, net.cfg.template_size, net.cfg.search_size)
+        engine, choice = build_engine(net, backend, device, precision, config.exit_policy, export_dir, threads)
+        tracker = cls(engine, config, net.cfg.template_size, net.cfg.search_size)
+        tracker.backend = choice
+        return tracker
 
     @classmethod
     def from_weights(
@@ -105,18 +105,19 @@ class Tracker:
         device: str = "auto",
         precision: str = "fp32",
         trust_pickle: bool = False,
-        backend: str = "torch",
+        backend: str = "auto",
         export_dir: str | Path | None = None,
         threads: int | None = None,
     ) -> Tracker:
         """A tracker from a checkpoint file (our ``.safetensors``/``.pt``, or OSTrack-style with
         ``trust_pickle``), or with the bundled model when ``weights`` is None; ``backend``, ``precision``,
-        ``export_dir`` and ``threads`` as in :meth:`from_net`."""
+        ``export_dir`` and ``threads`` as in :meth:`from_net`. ``device="auto"`` is CUDA when available
+        (where ``backend="auto"`` means PyTorch), else the CPU."""
         from bdtrack.models.checkpoint import load_model
         from bdtrack.utils.env import resolve_device
 
         net = load_model(weights, model=model, trust_pickle=trust_pickle)
-        if backend != "torch" and device == "auto":
+        if backend in EXPORTED and device == "auto":
             device = "cpu"
         return cls.from_net(net, config, str(resolve_device(device)), precision, backend, export_dir, threads)
 

@@ -1,0 +1,127 @@
+"""Which runtime runs the network: a backend by name, or ``auto``, the fastest one installed.
+
+``auto`` (the default of :class:`~bdtrack.tracking.Tracker` and the CLIs) runs OpenVINO on the CPU when it
+is installed and the network exports, and PyTorch otherwise: on a CPU OpenVINO's fp32 is 1.9 to 2.3 times
+PyTorch's for these networks (``bdtrack bench``; docs/deployment.md). It keeps PyTorch for what only
+PyTorch runs: a CUDA device, fp16, and the exit policies that run the head at every depth. Every choice
+carries its reason, which the library logs and the CLIs print. The export goes to the cache
+(:func:`~bdtrack.tracking.engines_export.cache_root`), keyed by the hash of the config and weights, so
+later runs of the same network reuse it; the precision is chosen when the graphs are compiled.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from bdtrack.config import parse_exit_policy
+from bdtrack.tracking.engine import Engine, TorchEngine
+from bdtrack.tracking.engines_export import build_export_engine, export_folder
+
+log = logging.getLogger(__name__)
+
+# The names Tracker.from_net takes; ``auto`` first because it is the default.
+BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
+
+
+@dataclass(frozen=True)
+class BackendChoice:
+    """What runs the network and why.
+
+    Attributes:
+        backend: ``torch``, ``onnxruntime`` or ``openvino``.
+        requested: What was asked for (``auto`` or one of the above).
+        reason: Why ``backend`` runs it (for ``auto``), or ``"asked for"``.
+    """
+
+    backend: str
+    requested: str
+    reason: str
+
+    def describe(self) -> str:
+        """One line for the CLIs: ``backend openvino (auto: ...)``."""
+        if self.requested == "auto":
+            return f"backend {self.backend} (auto: {self.reason})"
+        return f"backend {self.backend}"
+
+
+def _torch_only(device: torch.device, precision: str, exit_policy: str) -> str | None:
+    """Why ``auto`` must stay with PyTorch before trying an export, or None."""
+    if device.type != "cpu":
+        return f"the network runs on {device}; the exported backends run on the CPU"
+    if precision == "fp16":
+        return "precision fp16 runs in PyTorch only"
+    kind, _ = parse_exit_policy(exit_policy)
+    if kind in ("patience", "confidence"):
+        return f"exit policy {exit_policy!r} runs the head at every depth, which only PyTorch offers"
+    return None
+
+
+def build_engine(
+    net: Any,
+    backend: str = "auto",
+    device: str | torch.device = "cpu",
+    precision: str = "fp32",
+    exit_policy: str = "dynamic",
+    export_dir: str | Path | None = None,
+    threads: int | None = None,
+) -> tuple[Engine, BackendChoice]:
+    """The engine that runs ``net`` in ``backend``, and what was chosen and why.
+
+    Args:
+        net: The network.
+        backend: ``auto``, ``torch``, ``onnxruntime`` or ``openvino``. ``auto``: OpenVINO on the CPU when it
+            is installed and ``net`` exports (the failure is logged as a warning), else PyTorch. ``int8``
+            runs in ONNX Runtime only, so ``auto`` picks it there.
+        device: Where PyTorch runs the network; the exported backends need the CPU.
+        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (ONNX Runtime).
+        exit_policy: The exit policy (:func:`bdtrack.config.parse_exit_policy`).
+        export_dir: Export folder of an exported backend (None: the cache).
+        threads: Inference threads of an exported backend (None: its default).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+    device = torch.device(device)
+    if backend == "torch":
+        return TorchEngine(net, device, exit_policy, precision), BackendChoice("torch", "torch", "asked for")
+    if backend != "auto":
+        if device.type != "cpu":
+            raise ValueError(f"backend {backend!r} runs on the CPU; device {str(device)!r} was asked for")
+        engine = build_export_engine(net, backend, precision, exit_policy, export_dir, threads=threads)
+        return engine, BackendChoice(backend, backend, "asked for")
+
+    reason = _torch_only(device, precision, exit_policy)
+    if reason is None:
+        target = "onnxruntime" if precision == "int8" else "openvino"
+        engine, reason = _try_export(net, target, precision, exit_policy, export_dir, threads)
+        if engine is not None:
+            choice = BackendChoice(target, "auto", reason)
+            log.info("%s", choice.describe())
+            return engine, choice
+    choice = BackendChoice("torch", "auto", reason)
+    log.info("%s", choice.describe())
+    return TorchEngine(net, device, exit_policy, precision), choice
+
+
+def _try_export(
+    net: Any, backend: str, precision: str, exit_policy: str, export_dir: str | Path | None, threads: int | None
+) -> tuple[Engine | None, str]:
+    """An engine of ``backend`` and why it was chosen, or None and why not."""
+    from bdtrack.export import INSTALL_HINT, MissingDependencyError
+
+    cached = (export_folder(net, export_dir) / "manifest.json").is_file()
+    try:
+        engine = build_export_engine(net, backend, precision, exit_policy, export_dir, threads=threads)
+        # Reading and compiling the first graph is where a runtime that cannot run the export fails.
+        engine.runtime.compile(["template"])
+    except MissingDependencyError as err:
+        return None, f"the Python package {err.module!r} is not installed (for {backend}: {INSTALL_HINT})"
+    except RuntimeError as err:  # the exporter's and the runtimes' errors (ExportError, a ValueError, is raised)
+        log.warning("backend auto: %s cannot run this network, PyTorch runs it: %s", backend, err)
+        return None, f"{backend} could not export or compile the network ({type(err).__name__}; see the warning)"
+    why = "ONNX Runtime runs int8" if precision == "int8" else "OpenVINO is installed, the fastest CPU runtime here"
+    return engine, f"{why}; {'export reused from' if cached else 'exported the network to'} {engine.manifest.root}"

@@ -1,0 +1,165 @@
+"""``backend="auto"``: OpenVINO when it is installed and the network exports, else PyTorch, with the reason."""
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+from tests.conftest import tiny_model_config
+from tests.export.export_nets import test_clip
+
+from bdtrack.config import TrackConfig
+from bdtrack.export.bench import box_iou
+from bdtrack.models import build_model
+from bdtrack.tracking import Tracker
+from bdtrack.tracking.engine import TorchEngine
+from bdtrack.tracking.engines_export import ExportedEngine, cache_root
+from bdtrack.tracking.engines_openvino import OpenVinoGraphs
+
+
+@pytest.fixture(scope="module")
+def net():
+    torch.manual_seed(3)
+    return build_model(tiny_model_config()).eval()
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("BDTRACK_CACHE_DIR", str(tmp_path))
+    return cache_root()
+
+
+def _boxes(tracker, clip):
+    tracker.initialize(clip.frame(0), clip.box(0))
+    return [tracker.track(clip.frame(i)).box for i in range(1, len(clip))]
+
+
+def test_auto_picks_openvino_when_it_is_installed_and_says_why(net, cache, caplog):
+    with caplog.at_level("INFO", logger="bdtrack.tracking.backend"):
+        tracker = Tracker.from_net(net)
+    assert isinstance(tracker.engine, ExportedEngine) and isinstance(tracker.engine.runtime, OpenVinoGraphs)
+    choice = tracker.backend
+    assert (choice.backend, choice.requested) == ("openvino", "auto")
+    folder = tracker.engine.manifest.root
+    assert folder.parent == cache and folder.name.endswith("-onnx")
+    assert choice.reason == f"OpenVINO is installed, the fastest CPU runtime here; exported the network to {folder}"
+    assert choice.describe() == f"backend openvino (auto: {choice.reason})"
+    assert [r.getMessage() for r in caplog.records] == [choice.describe()]
+    clip = test_clip(4)
+    ref = _boxes(Tracker.from_net(net, backend="torch"), clip)
+    assert min(box_iou(a, b) for a, b in zip(_boxes(tracker, clip), ref, strict=True)) >= 0.99
+
+
+def test_auto_runs_pytorch_when_openvino_cannot_be_imported(net, cache, monkeypatch, caplog):
+    monkeypatch.setitem(sys.modules, "openvino", None)  # `import openvino` raises ImportError
+    with caplog.at_level("INFO", logger="bdtrack.tracking.backend"):
+        tracker = Tracker.from_net(net)
+    assert type(tracker.engine) is TorchEngine
+    assert tracker.backend.backend == "torch"
+    assert tracker.backend.reason == (
+        "the Python package 'openvino' is not installed (for openvino: pip install 'bdtrack[export]')"
+    )
+    assert caplog.records[-1].getMessage() == f"backend torch (auto: {tracker.backend.reason})"
+    assert not cache.exists()  # refused before exporting
+
+
+def test_auto_runs_pytorch_when_the_export_fails(net, cache, monkeypatch, caplog):
+    def broken_export(*args, **kwargs):
+        raise RuntimeError("Unsupported: ONNX export of operator foo")
+
+    monkeypatch.setattr(torch.onnx, "export", broken_export)
+    with caplog.at_level("INFO", logger="bdtrack.tracking.backend"):
+        tracker = Tracker.from_net(net)
+    assert type(tracker.engine) is TorchEngine
+    assert tracker.backend.reason == "openvino could not export or compile the network (RuntimeError; see the warning)"
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert warned == [
+        "backend auto: openvino cannot run this network, PyTorch runs it: Unsupported: ONNX export of operator foo"
+    ]
+
+
+@pytest.mark.parametrize(
+    ("options", "reason"),
+    [
+        ({"precision": "fp16"}, "precision fp16 runs in PyTorch only"),
+        (
+            {"config": TrackConfig(exit_policy="patience:2")},
+            "exit policy 'patience:2' runs the head at every depth, which only PyTorch offers",
+        ),
+    ],
+)
+def test_auto_keeps_pytorch_for_what_only_pytorch_runs(net, cache, options, reason):
+    tracker = Tracker.from_net(net, **options)
+    assert type(tracker.engine) is TorchEngine and tracker.backend.reason == reason
+    assert not cache.exists()
+
+
+def test_backend_torch_is_pytorch_and_exports_nothing(net, cache):
+    tracker = Tracker.from_net(net, backend="torch")
+    assert type(tracker.engine) is TorchEngine
+    assert (tracker.backend.backend, tracker.backend.requested, tracker.backend.describe()) == (
+        "torch",
+        "torch",
+        "backend torch",
+    )
+    assert not cache.exists()
+
+
+def test_the_export_cache_is_reused_and_keyed_by_weights_and_config(net, cache, caplog):
+    first = Tracker.from_net(net).engine.manifest.root
+    stamp = (first / "manifest.json").stat().st_mtime_ns
+    with caplog.at_level("INFO", logger="bdtrack.tracking.engines_export"):
+        again = Tracker.from_net(net, precision="bf16")  # a compile-time choice: the same graphs
+    assert again.engine.manifest.root == first and (first / "manifest.json").stat().st_mtime_ns == stamp
+    assert not [r for r in caplog.records if r.getMessage().startswith("exporting")]
+    assert again.backend.reason.endswith(f"export reused from {first}")
+    other_weights = build_model(tiny_model_config()).eval()
+    other_weights.load_state_dict(net.state_dict())
+    with torch.no_grad():
+        other_weights.box_head.conv5_ctr.bias.add_(1.0)
+    other_config = build_model(tiny_model_config(exit_eps=0.1)).eval()
+    other_config.load_state_dict(net.state_dict())
+    folders = {Tracker.from_net(n).engine.manifest.root for n in (other_weights, other_config)}
+    assert len(folders | {first}) == 3
+    assert sorted(p.name for p in cache.iterdir()) == sorted(p.name for p in folders | {first})
+
+
+def test_track_cli_prints_the_backend_it_chose(tmp_path, cache, monkeypatch, capsys):
+    import cv2
+
+    from bdtrack.cli.main import main
+    from bdtrack.models.checkpoint import save_model
+
+    weights = save_model(build_model(tiny_model_config()), tmp_path / "tiny.safetensors")
+    clip = test_clip(3)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(len(clip)):
+        cv2.imwrite(str(frames / f"{i:04d}.png"), clip.frame(i))
+    x, y, w, h = clip.box(0)
+    args = ["track", str(frames), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
+    assert main([*args, "--threads", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "backend openvino (auto: OpenVINO is installed, the fastest CPU runtime here; exported the network to" in (
+        printed
+    )
+    monkeypatch.setitem(sys.modules, "openvino", None)
+    assert main([*args, "--threads", "1"]) == 0
+    assert "backend torch (auto: the Python package 'openvino' is not installed" in capsys.readouterr().out
+    assert main([*args, "--threads", "1", "--backend", "torch"]) == 0
+    assert "backend torch, precision fp32\n" in capsys.readouterr().out
+
+
+def test_eval_resolves_auto_once_for_its_workers(net, cache, tmp_path):
+    from bdtrack.cli.eval import resolve_backend
+    from bdtrack.evaluation.runner import TrackerSpec
+    from bdtrack.models.checkpoint import save_model
+
+    weights = save_model(net, tmp_path / "w.safetensors")
+    spec = TrackerSpec("bdtrack", "", str(weights), (), "cpu", options=(("backend", "auto"), ("threads", 1)))
+    resolved, line = resolve_backend(spec)
+    assert dict(resolved.options) == {"backend": "openvino", "threads": 1}
+    assert line.startswith("backend openvino (auto: OpenVINO is installed")
+    assert resolve_backend(resolved) == (resolved, "backend openvino")
+    assert resolve_backend(TrackerSpec("opencv", "kcf")) == (TrackerSpec("opencv", "kcf"), None)
+    np.testing.assert_equal(len(list(cache.iterdir())), 1)
