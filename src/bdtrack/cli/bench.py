@@ -51,7 +51,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=("torch", "onnxruntime", "openvino"),
         help="comma-separated subset of torch,onnxruntime,openvino",
     )
-    p.add_argument("--precisions", type=_csv, default=("fp32", "bf16"), help="comma-separated: fp32,bf16")
+    p.add_argument(
+        "--precisions",
+        type=_csv,
+        default=("fp32", "bf16"),
+        help="comma-separated: fp32,bf16,int8 (int8: onnxruntime rows, the graphs quantised before timing; the "
+        "last column is the parity with PyTorch fp32)",
+    )
     p.add_argument(
         "--policies",
         type=_csv,
@@ -92,8 +98,8 @@ def run(args: argparse.Namespace) -> int:
         if backend not in ("torch", "onnxruntime", "openvino"):
             raise UsageError(f"--backends: {backend!r} is not one of torch, onnxruntime, openvino")
     for prec in args.precisions:
-        if prec not in ("fp32", "bf16"):
-            raise UsageError(f"--precisions: {prec!r} is not one of fp32, bf16")
+        if prec not in ("fp32", "bf16", "int8"):
+            raise UsageError(f"--precisions: {prec!r} is not one of fp32, bf16, int8")
     for policy in args.policies:
         parse_exit_policy(policy, source="--policies")
     if args.frames < 1 or args.warmup < 0:

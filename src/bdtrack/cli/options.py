@@ -13,7 +13,7 @@ from pathlib import Path
 
 # bdtrack.tracking.backend.BACKENDS, spelled out here so that parsing does not import torch
 BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "int8")
 
 # Exit statuses of every command (also in ``bdtrack --help``).
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -177,7 +177,13 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
         "else PyTorch (the command prints which and why); exported backends export the network on first use "
         "and cache it (default: auto)",
     )
-    p.add_argument("--precision", default="fp32", choices=PRECISIONS, help="network precision (default: fp32)")
+    p.add_argument(
+        "--precision",
+        default="fp32",
+        choices=PRECISIONS,
+        help="network precision: bf16 in PyTorch and OpenVINO, int8 in ONNX Runtime (graphs quantised on "
+        "first use, calibrated on the synthetic train split; auto picks onnxruntime for it) (default: fp32)",
+    )
     add_export_dir_argument(p)
 
 

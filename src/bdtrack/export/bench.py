@@ -413,8 +413,12 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     for backend, precision, policy in plan:
         name = f"{backend} {precision} {policy}"
         row = Row(name, backend, precision, policy)
-        if backend == "onnxruntime" and precision != "fp32":
+        if backend == "onnxruntime" and precision == "bf16":
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
+            rows.append(row)
+            continue
+        if precision == "int8" and backend != "onnxruntime":
+            row.error = "int8 runs in the onnxruntime backend (static quantisation, bdtrack.export.quantize)"
             rows.append(row)
             continue
         if precision == "bf16" and not bf16[backend]:

@@ -86,6 +86,8 @@ class Manifest:
     preprocessing: dict[str, Any]
     graphs: dict[str, GraphSpec]
     data_files: tuple[str, ...] = ()
+    # How int8 graphs were made (bdtrack.export.quantize); None for float graphs.
+    quantization: dict[str, Any] | None = None
     bdtrack_version: str = bdtrack.__version__
     layout_version: int = LAYOUT_VERSION
     root: Path | None = field(default=None, compare=False)
@@ -122,6 +124,7 @@ class Manifest:
             "preprocessing": self.preprocessing,
             "graphs": {k: v.to_json() for k, v in self.graphs.items()},
             "data_files": list(self.data_files),
+            **({"quantization": self.quantization} if self.quantization else {}),
         }
 
     def write(self, folder: str | Path) -> Path:
@@ -151,6 +154,7 @@ def read_manifest(folder: str | Path) -> Manifest:
             preprocessing=data["preprocessing"],
             graphs={k: GraphSpec.from_json(v) for k, v in data["graphs"].items()},
             data_files=tuple(data.get("data_files", ())),
+            quantization=data.get("quantization"),
             bdtrack_version=data.get("bdtrack_version", "?"),
             layout_version=int(data.get("layout_version", 0)),
             root=folder,

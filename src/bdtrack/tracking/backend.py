@@ -12,6 +12,7 @@ later runs of the same network reuse it; the precision is chosen when the graphs
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ import torch
 
 from bdtrack.config import parse_exit_policy
 from bdtrack.tracking.engine import Engine, TorchEngine
-from bdtrack.tracking.engines_export import build_export_engine, export_folder
+from bdtrack.tracking.engines_export import build_export_engine
 
 log = logging.getLogger(__name__)
 
@@ -113,7 +114,7 @@ def _try_export(
     """An engine of ``backend`` and why it was chosen, or None and why not."""
     from bdtrack.export import INSTALL_HINT, MissingDependencyError
 
-    cached = (export_folder(net, export_dir) / "manifest.json").is_file()
+    started = time.time()
     try:
         engine = build_export_engine(net, backend, precision, exit_policy, export_dir, threads=threads)
         # Reading and compiling the first graph is where a runtime that cannot run the export fails.
@@ -124,4 +125,6 @@ def _try_export(
         log.warning("backend auto: %s cannot run this network, PyTorch runs it: %s", backend, err)
         return None, f"{backend} could not export or compile the network ({type(err).__name__}; see the warning)"
     why = "ONNX Runtime runs int8" if precision == "int8" else "OpenVINO is installed, the fastest CPU runtime here"
-    return engine, f"{why}; {'export reused from' if cached else 'exported the network to'} {engine.manifest.root}"
+    # A manifest older than this call: the export (or its int8 graphs) came from the cache.
+    reused = (engine.manifest.root / "manifest.json").stat().st_mtime < started
+    return engine, f"{why}; {'export reused from' if reused else 'exported the network to'} {engine.manifest.root}"

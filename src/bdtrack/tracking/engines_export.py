@@ -299,7 +299,9 @@ def build_export_engine(
     Args:
         net: The network; None runs the export in ``export_dir`` as it is.
         backend: ``onnxruntime`` or ``openvino``.
-        precision: ``fp32``, or ``bf16`` (OpenVINO only).
+        precision: ``fp32``; ``bf16`` (OpenVINO only); ``int8`` (ONNX Runtime only: the int8 graphs of
+            :func:`bdtrack.export.quantize.quantize_export`, calibrated on the synthetic train split, in a
+            subfolder of the export, made on first use).
         exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
         export_dir: Export folder to use or create; None: the cache (:func:`cache_root`).
         threads: Inference threads; None: the runtime's default (all cores).
@@ -319,4 +321,8 @@ def build_export_engine(
         manifest = read_manifest(export_dir)
     else:
         manifest = ensure_export(net, export_dir)
+    if precision == "int8" and not manifest.quantization:
+        from bdtrack.export.quantize import quantize_export
+
+        manifest = quantize_export(manifest)  # its int8 subfolder, made on first use
     return ExportedEngine(runtime_cls(manifest, precision, threads), manifest, exit_policy, speculate)

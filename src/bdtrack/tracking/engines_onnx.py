@@ -1,6 +1,7 @@
 """ONNX Runtime (CPU provider) for :class:`~bdtrack.tracking.engines_export.ExportedEngine`.
 
-fp32 only: the CPU provider has no bf16 kernels for these graphs. Sessions are created on first use,
+fp32, or int8 on the graphs of :mod:`bdtrack.export.quantize`: the CPU provider has no bf16 kernels for
+these graphs. Sessions are created on first use,
 with full graph optimisation, sequential execution and ``threads`` intra-op threads.
 """
 
@@ -23,17 +24,17 @@ class OnnxRuntimeGraphs:
 
     Args:
         manifest: An ONNX export (``bdtrack export onnx``).
-        precision: ``fp32``.
+        precision: ``fp32``, or ``int8`` for an int8 export (:func:`bdtrack.export.quantize.quantize_export`).
         threads: Intra-op threads; None: ONNX Runtime's default (all cores).
     """
 
     @staticmethod
     def check(precision: str) -> None:
         require("onnxruntime", _WHAT)
-        if precision != "fp32":
+        if precision not in ("fp32", "int8"):
             raise ValueError(
                 f"precision {precision!r} is not available in {_WHAT}: its CPU provider has no "
-                "bf16 kernels for these graphs; use precision='fp32', or backend='openvino' for bf16"
+                "bf16 kernels for these graphs; use precision='fp32' or 'int8', or backend='openvino' for bf16"
             )
 
     def __init__(self, manifest: Manifest, precision: str = "fp32", threads: int | None = None) -> None:
@@ -44,6 +45,9 @@ class OnnxRuntimeGraphs:
                 f"export {manifest.root} holds {manifest.runtime_format} files; {_WHAT} needs an "
                 "ONNX export (bdtrack export onnx)"
             )
+        if (precision == "int8") != bool(manifest.quantization):
+            have = "int8" if manifest.quantization else "fp32"
+            raise ExportError(f"export {manifest.root} holds {have} graphs; precision {precision!r} was asked for")
         self.manifest = manifest
         self._options = self._ort.SessionOptions()
         self._options.graph_optimization_level = self._ort.GraphOptimizationLevel.ORT_ENABLE_ALL

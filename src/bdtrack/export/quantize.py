@@ -1,0 +1,301 @@
+"""int8 graphs for ONNX Runtime: static post-training quantisation of the staged ONNX export.
+
+For CPUs without bf16 units: ``onnxruntime.quantization.quantize_static`` rewrites each graph the ONNX
+Runtime engine runs (``template``, ``stem``, ``block_b``, ``head``, ``depth_k``) in QDQ form: per-channel
+int8 weights and uint8 activations for the matrix products and convolutions (``MatMul``, ``Gemm``,
+``Conv``), whose ranges come from calibration crops; everything else stays float. The exit gates stay float
+too (``keep_gates_float``): each is one small linear layer whose score the exit rule compares with a
+threshold, so its error would move exits for no speed. On CPUs without VNNI (AVX2 only) the weights use 7
+bits (``reduce_range``): their u8×s8 products saturate in 16 bits otherwise.
+
+Calibration crops are cut as the tracker cuts them (:mod:`bdtrack.tracking.crops`): the template around the
+first box of each sequence, search crops around the previous frame's box. The default calibration set is
+generated: sequences of the synthetic *train* split (:func:`bdtrack.data.synth.generate_sequence`), so no
+data is needed; :func:`calibration_crops` takes any sequences (a training split of the registry, a
+``folder`` tree of your own frames). The int8 graphs go into a subfolder of the fp32 export named by the
+calibration set and settings, with a manifest of their own, so a cache folder is reused across runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import logging
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bdtrack.config import TrackConfig
+from bdtrack.export import require
+from bdtrack.export.manifest import ExportError, Manifest, read_manifest
+from bdtrack.tracking.crops import crop_window, warp_crop
+from bdtrack.tracking.frames import to_rgb
+from bdtrack.utils.io import atomic_path
+
+log = logging.getLogger(__name__)
+
+# The operators quantised (the matrix products and convolutions: nearly all of the time).
+QUANTIZED_OPS = ("MatMul", "Gemm", "Conv")
+# Synthetic train sequences of the default calibration set, and frames taken from each.
+DEFAULT_SEQUENCES, DEFAULT_FRAMES = 8, 8
+DEFAULT_CALIBRATION = f"synth train seed 0, {DEFAULT_SEQUENCES} sequences x {DEFAULT_FRAMES} frames"
+
+
+@dataclass(frozen=True)
+class CalibrationCrops:
+    """Crops to calibrate with: one template per sequence, and its search crops.
+
+    Attributes:
+        templates: uint8 RGB template crops, one per sequence.
+        searches: Per sequence, uint8 RGB search crops.
+        source: What they were cut from (part of the int8 folder's key).
+    """
+
+    templates: tuple[np.ndarray, ...]
+    searches: tuple[tuple[np.ndarray, ...], ...]
+    source: str
+
+    def digest(self) -> str:
+        h = hashlib.sha256(self.source.encode())
+        for z, xs in zip(self.templates, self.searches, strict=True):
+            h.update(z.tobytes())
+            for x in xs:
+                h.update(x.tobytes())
+        return h.hexdigest()
+
+
+def calibration_crops(
+    sequences: Iterable[tuple[str, list[np.ndarray], np.ndarray]],
+    template_size: int,
+    search_size: int,
+    frames_per_sequence: int = DEFAULT_FRAMES,
+    config: TrackConfig | None = None,
+    source: str = "",
+) -> CalibrationCrops:
+    """Template and search crops from annotated sequences, cut as the tracker cuts them.
+
+    Args:
+        sequences: (name, BGR frames, (N, 4) boxes with NaN where absent) per sequence.
+        template_size: The network's template side.
+        search_size: The network's search side.
+        frames_per_sequence: Search crops per sequence, spread evenly over its visible frames.
+        config: Crop factors and mode (default :class:`~bdtrack.config.TrackConfig`).
+        source: Name of the set, for the key.
+    """
+    config = config or TrackConfig()
+    templates, searches = [], []
+    for name, frames, boxes in sequences:
+        boxes = np.asarray(boxes, np.float64)
+        ok = np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
+        visible = np.flatnonzero(ok)
+        if len(visible) < 2:
+            log.warning("calibration: sequence %s has fewer than two visible boxes; skipped", name)
+            continue
+        first = int(visible[0])
+        win = crop_window(boxes[first], config.template_factor, template_size, config.crop_mode)
+        templates.append(warp_crop(to_rgb(frames[first], config.color, name), win).copy())
+        pairs = [(int(p), int(i)) for p, i in itertools.pairwise(visible)]
+        picks = np.linspace(0, len(pairs) - 1, min(frames_per_sequence, len(pairs))).round().astype(int)
+        crops = []
+        for p, i in (pairs[k] for k in picks):
+            win = crop_window(boxes[p], config.search_factor, search_size, config.crop_mode)
+            crops.append(warp_crop(to_rgb(frames[i], config.color, name), win).copy())
+        searches.append(tuple(crops))
+    if not templates:
+        raise ValueError(f"calibration set {source!r} has no sequence with two visible boxes")
+    return CalibrationCrops(tuple(templates), tuple(searches), source)
+
+
+def synthetic_calibration(
+    template_size: int,
+    search_size: int,
+    sequences: int = DEFAULT_SEQUENCES,
+    frames_per_sequence: int = DEFAULT_FRAMES,
+    seed: int = 0,
+) -> CalibrationCrops:
+    """Calibration crops from ``sequences`` generated sequences of the synthetic train split."""
+    from bdtrack.data.synth import generate_sequence
+
+    frames = 2 * frames_per_sequence + 1
+
+    def generated() -> Iterator[tuple[str, list[np.ndarray], np.ndarray]]:
+        for i in range(sequences):
+            clip = generate_sequence(seed, "train", i, (640, 360), frames)
+            yield f"synth-train-{i}", list(clip.frames), clip.boxes
+
+    source = f"synth train seed {seed}, {sequences} sequences x {frames_per_sequence} frames"  # DEFAULT_CALIBRATION
+    return calibration_crops(generated(), template_size, search_size, frames_per_sequence, source=source)
+
+
+def cpu_has_vnni() -> bool:
+    """Whether the CPU has int8 dot-product instructions (AVX-512 VNNI, AVX-VNNI or AMX-int8)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith("flags")), "").split()
+    except OSError:
+        return False
+    return bool({"avx512_vnni", "avx_vnni", "amx_int8"} & set(flags))
+
+
+# ---------------------------------------------------------------------- calibration inputs per graph
+class _Reader:
+    """An ``onnxruntime.quantization.CalibrationDataReader`` over a list of feeds."""
+
+    def __init__(self, feeds: list[dict[str, np.ndarray]]) -> None:
+        self._feeds = iter(feeds)
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        return next(self._feeds, None)
+
+
+def graph_feeds(manifest: Manifest, crops: CalibrationCrops) -> dict[str, list[dict[str, np.ndarray]]]:
+    """The inputs of every graph to quantise, computed with the fp32 graphs of ``manifest``."""
+    ort = require("onnxruntime", "int8 quantisation")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+
+    def session(name: str) -> Any:
+        return ort.InferenceSession(str(manifest.path(name)), options, providers=["CPUExecutionProvider"])
+
+    template, stem = session("template"), session("stem")
+    blocks = {b: session(f"block_{b}") for b in range(manifest.n_enf, manifest.depth)}
+    depths = [int(n.split("_")[1]) for n in manifest.graphs if n.startswith("depth_")]
+    feeds: dict[str, list[dict[str, np.ndarray]]] = {"template": [], "stem": [], "head": []}
+    feeds.update({f"block_{b}": [] for b in blocks})
+    feeds.update({f"depth_{k}": [] for k in depths})
+    for z, xs in zip(crops.templates, crops.searches, strict=True):
+        feeds["template"].append({"template": z[None]})
+        (tokens_z,) = template.run(["template_tokens"], {"template": z[None]})
+        for x in xs:
+            frame = {"template_tokens": tokens_z, "search": x[None]}
+            feeds["stem"].append(frame)
+            for k in depths:
+                feeds[f"depth_{k}"].append(frame)
+            tokens = stem.run(["tokens"], frame)[0]
+            feeds["head"].append({"tokens": tokens})
+            for b, sess in blocks.items():
+                feeds[f"block_{b}"].append({"tokens": tokens})
+                tokens = sess.run(["tokens_out"], {"tokens": tokens})[0]
+                feeds["head"].append({"tokens": tokens})
+    return feeds
+
+
+# ---------------------------------------------------------------------- the int8 export
+def int8_key(calibration: str, keep_gates_float: bool, reduce_range: bool) -> str:
+    """The int8 folder's key: the calibration set (its name for the default set, else its pixels' hash)
+    and the settings."""
+    settings = {"ops": QUANTIZED_OPS, "gates_float": keep_gates_float, "reduce_range": reduce_range, "v": 1}
+    h = hashlib.sha256((calibration + json.dumps(settings, sort_keys=True)).encode())
+    return h.hexdigest()[:16]
+
+
+def quantize_export(
+    manifest: Manifest,
+    crops: CalibrationCrops | None = None,
+    out_dir: str | Path | None = None,
+    keep_gates_float: bool = True,
+    reduce_range: bool | None = None,
+) -> Manifest:
+    """Writes the int8 graphs of an ONNX export (reused when ``out_dir`` already holds them).
+
+    Args:
+        manifest: An fp32 ONNX export (:func:`bdtrack.export.onnx.export_onnx`).
+        crops: The calibration crops; None: :func:`synthetic_calibration` (generated only when the int8
+            folder is not there yet).
+        out_dir: Target folder; None: ``<export>/int8-<key>`` (key: calibration set and settings).
+        keep_gates_float: Leave the exit gates' layers unquantised.
+        reduce_range: 7-bit weights; None: when the CPU has no VNNI (:func:`cpu_has_vnni`).
+
+    Returns:
+        The int8 export's manifest (``quantization`` says how it was made).
+    """
+    if manifest.runtime_format != "onnx" or manifest.quantization:
+        raise ExportError(f"export {manifest.root} is not an fp32 ONNX export; int8 quantises one")
+    reduce_range = not cpu_has_vnni() if reduce_range is None else reduce_range
+    key = int8_key(crops.digest() if crops is not None else DEFAULT_CALIBRATION, keep_gates_float, reduce_range)
+    assert manifest.root is not None
+    out = Path(out_dir) if out_dir is not None else manifest.root / f"int8-{key}"
+    if (out / "manifest.json").is_file():
+        cached = read_manifest(out)
+        if (cached.quantization or {}).get("key") == key and cached.weights_sha256 == manifest.weights_sha256:
+            return cached
+    if crops is None:
+        size = manifest.preprocessing
+        crops = synthetic_calibration(size["template"]["size"], size["search"]["size"])
+    quant = require("onnxruntime.quantization", "int8 quantisation")
+    onnx = require("onnx", "int8 quantisation")
+    out.mkdir(parents=True, exist_ok=True)
+    names = [n for n in manifest.graphs if n not in ("full", "trackervit")]  # the ONNX Runtime engine's graphs
+    log.info("int8: calibrating %d graphs on %s", len(names), crops.source)
+    feeds = graph_feeds(manifest, crops)
+    quiet = _DropAdvice()
+    logging.getLogger().addFilter(quiet)
+    try:
+        graphs = _quantize_graphs(quant, onnx, manifest, names, feeds, out, keep_gates_float, reduce_range)
+    finally:
+        logging.getLogger().removeFilter(quiet)
+    int8 = dataclasses.replace(
+        manifest,
+        graphs=graphs,
+        data_files=(),
+        root=out,
+        quantization={
+            "key": key,
+            "method": "onnxruntime.quantization.quantize_static, QDQ, MinMax calibration",
+            "ops": list(QUANTIZED_OPS),
+            "weights": "int8 per channel" + (" (7-bit range)" if reduce_range else ""),
+            "activations": "uint8 per tensor",
+            "exit_gates": "float" if keep_gates_float else "int8",
+            "calibration": crops.source,
+            "calibration_crops": sum(len(xs) for xs in crops.searches),
+        },
+    )
+    int8.write(out)
+    return int8
+
+
+class _DropAdvice(logging.Filter):
+    """Drops onnxruntime.quantization's advice to pre-process, logged on the root logger once per graph."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "pre-processing before quantization" not in record.getMessage()
+
+
+def _quantize_graphs(
+    quant: Any,
+    onnx: Any,
+    manifest: Manifest,
+    names: list[str],
+    feeds: dict[str, list[dict[str, np.ndarray]]],
+    out: Path,
+    keep_gates_float: bool,
+    reduce_range: bool,
+) -> dict[str, Any]:
+    graphs = {}
+    for name in names:
+        src = manifest.path(name)
+        model = onnx.load(str(src), load_external_data=False)
+        exclude = [n.name for n in model.graph.node if keep_gates_float and "exit_gates" in n.name]
+        file = f"{name}.onnx"
+        with atomic_path(out / file) as tmp:
+            quant.quantize_static(
+                str(src),
+                str(tmp),
+                _Reader(feeds[name]),
+                quant_format=quant.QuantFormat.QDQ,
+                op_types_to_quantize=list(QUANTIZED_OPS),
+                per_channel=True,
+                reduce_range=reduce_range,
+                activation_type=quant.QuantType.QUInt8,
+                weight_type=quant.QuantType.QInt8,
+                nodes_to_exclude=exclude,
+                calibrate_method=quant.CalibrationMethod.MinMax,
+            )
+        graphs[name] = dataclasses.replace(manifest.graphs[name], file=file)
+        log.info("int8: quantised %s", out / file)
+    return graphs

@@ -1,0 +1,104 @@
+"""int8 graphs for ONNX Runtime: static quantisation of the export, calibrated on tracker crops; parity with fp32."""
+
+import numpy as np
+import onnx
+import pytest
+from tests.export.export_nets import shared_export, test_clip
+
+from bdtrack.config import TrackConfig
+from bdtrack.export.bench import MovingTargetClip, box_iou
+from bdtrack.export.manifest import ExportError
+from bdtrack.export.quantize import calibration_crops, quantize_export
+from bdtrack.tracking import Tracker
+from bdtrack.tracking.engines_export import build_export_engine
+
+
+def _clip_sequences(n=2, frames=6):
+    """Moving-target clips other than the test clip (other textures), with their boxes."""
+    for seed in range(n):
+        clip = MovingTargetClip(frames, (240, 320), (40, 30), seed=seed + 5)
+        yield f"clip{seed}", [clip.frame(i) for i in range(frames)], np.array([clip.box(i) for i in range(frames)])
+
+
+@pytest.fixture(scope="module")
+def crops():
+    return calibration_crops(_clip_sequences(), 128, 256, frames_per_sequence=4, source="two moving-target clips")
+
+
+@pytest.fixture(scope="module")
+def fp32_export(net, tmp_path_factory):
+    return shared_export(net, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def int8_export(fp32_export, crops):
+    return quantize_export(fp32_export, crops)
+
+
+def test_calibration_crops_are_the_trackers_crops(crops):
+    assert len(crops.templates) == 2 and [len(xs) for xs in crops.searches] == [4, 4]
+    assert crops.templates[0].shape == (128, 128, 3) and crops.searches[0][0].shape == (256, 256, 3)
+    assert crops.templates[0].dtype == np.uint8 and crops.templates[0].std() > 10
+    with pytest.raises(ValueError, match="has no sequence with two visible boxes"):
+        calibration_crops([("empty", [np.zeros((8, 8, 3), np.uint8)], np.full((1, 4), np.nan))], 128, 256)
+
+
+def test_int8_graphs_are_quantised_with_float_gates(int8_export, fp32_export):
+    q = int8_export.quantization
+    assert q["ops"] == ["MatMul", "Gemm", "Conv"] and q["exit_gates"] == "float" and q["calibration_crops"] == 8
+    assert int8_export.root.parent == fp32_export.root and int8_export.root.name == f"int8-{q['key']}"
+    assert set(int8_export.graphs) == set(fp32_export.graphs) - {"full", "trackervit"}
+    model = onnx.load(str(int8_export.path("depth_4")))
+    ops = [n.op_type for n in model.graph.node]
+    assert ops.count("QuantizeLinear") > 10 and ops.count("DequantizeLinear") > 10
+    int8_weights = [t for t in model.graph.initializer if t.data_type == onnx.TensorProto.INT8]
+    assert len(int8_weights) >= 4 * 4  # qkv, proj, fc1, fc2 of each of the 4 blocks at least
+    produced = {o: n for n in model.graph.node for o in n.output}
+    gates = [n for n in model.graph.node if "exit_gates" in n.name and n.op_type == "Gemm"]
+    assert len(gates) == 3  # gates 2, 3 and 4
+    for gate in gates:
+        assert all(produced[i].op_type != "DequantizeLinear" for i in gate.input if i in produced), gate.name
+
+
+def test_int8_tracks_like_fp32(net, fp32_export, int8_export):
+    clip = test_clip(20)
+    runs = []
+    for precision, folder in (("fp32", fp32_export.root), ("int8", int8_export.root)):
+        engine = build_export_engine(None, "onnxruntime", precision, export_dir=folder, threads=1)
+        tracker = Tracker(engine, TrackConfig(), 128, 256)
+        tracker.initialize(clip.frame(0), clip.box(0))
+        runs.append([tracker.track(clip.frame(i)) for i in range(1, len(clip))])
+    ious = [box_iou(a.box, b.box) for a, b in zip(*runs, strict=True)]
+    same_exit = np.mean([a.exit_layer == b.exit_layer for a, b in zip(*runs, strict=True)])
+    assert np.mean(ious) >= 0.95, ious
+    assert same_exit >= 0.6, (same_exit, [r.exit_layer for r in runs[0]], [r.exit_layer for r in runs[1]])
+
+
+def test_int8_folder_is_reused_and_checked(fp32_export, int8_export, crops):
+    stamp = (int8_export.root / "manifest.json").stat().st_mtime_ns
+    assert quantize_export(fp32_export, crops) == int8_export
+    assert (int8_export.root / "manifest.json").stat().st_mtime_ns == stamp
+    with pytest.raises(ExportError, match="holds int8 graphs; precision 'fp32' was asked for"):
+        build_export_engine(None, "onnxruntime", "fp32", export_dir=int8_export.root)
+    with pytest.raises(ExportError, match="is not an fp32 ONNX export"):
+        quantize_export(int8_export, crops)
+
+
+def test_int8_is_refused_where_it_does_not_run(net, fp32_export):
+    with pytest.raises(ValueError, match="precision 'int8' is not one of fp32, bf16 for the openvino backend"):
+        Tracker.from_net(net, precision="int8", backend="openvino", export_dir=fp32_export.root)
+    with pytest.raises(ValueError, match="precision 'int8' is not one of fp32, bf16, fp16"):
+        Tracker.from_net(net, precision="int8", backend="torch")
+
+
+@pytest.mark.slow
+def test_auto_int8_quantises_on_the_synthetic_train_split(net, tmp_path):
+    tracker = Tracker.from_net(net, precision="int8", export_dir=tmp_path, threads=1)
+    manifest = tracker.engine.manifest
+    assert tracker.backend.backend == "onnxruntime"
+    assert tracker.backend.reason == f"ONNX Runtime runs int8; exported the network to {manifest.root}"
+    assert manifest.root.parent == tmp_path
+    assert manifest.quantization["calibration"] == "synth train seed 0, 8 sequences x 8 frames"
+    assert manifest.quantization["calibration_crops"] == 64
+    again = Tracker.from_net(net, precision="int8", export_dir=tmp_path, threads=1)
+    assert again.backend.reason == f"ONNX Runtime runs int8; export reused from {manifest.root}"
