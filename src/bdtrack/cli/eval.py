@@ -113,8 +113,9 @@ def tracker_spec(args: argparse.Namespace, threads: int):
 
 def resolve_backend(spec: TrackerSpec) -> tuple[TrackerSpec, str | None]:
     """``spec`` with backend ``auto`` replaced by what it picks here, and the line saying it (None for a
-    tracker without a network). The choice is made once, in this process, so that every worker runs the
-    same backend and reuses one export from the cache."""
+    tracker without a network). The tracker is built once in this process (for ``auto`` and the exported
+    backends), so that every worker runs the same backend and reuses one export (and int8 graphs) from the
+    cache instead of making them side by side."""
     import dataclasses
 
     from bdtrack.evaluation.runner import build_tracker
@@ -122,9 +123,11 @@ def resolve_backend(spec: TrackerSpec) -> tuple[TrackerSpec, str | None]:
     options = dict(spec.options)
     if spec.kind != "bdtrack":
         return spec, None
-    if options.get("backend") != "auto":
-        return spec, f"backend {options.get('backend')}"
+    if options.get("backend") == "torch":
+        return spec, "backend torch"
     choice = build_tracker(spec).backend
+    if choice.requested != "auto":
+        return spec, choice.describe()
     options["backend"] = choice.backend
     return dataclasses.replace(spec, options=tuple(options.items())), choice.describe()
 
