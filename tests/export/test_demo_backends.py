@@ -19,7 +19,7 @@ def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
     printed = capsys.readouterr().out
     if backend == "auto":
         folder = tmp_path / "export"
-        why = f"OpenVINO is installed, the fastest CPU runtime here; exported the network to {folder}"
+        why = f"OpenVINO is installed, the fastest CPU backend; exported the network to {folder}"
         assert f"backend openvino (auto: {why}), precision fp32" in printed
     else:
         assert f"backend {backend}, precision fp32" in printed

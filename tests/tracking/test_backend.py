@@ -42,7 +42,7 @@ def test_auto_picks_openvino_when_it_is_installed_and_says_why(net, cache, caplo
     assert (choice.backend, choice.requested) == ("openvino", "auto")
     folder = tracker.engine.manifest.root
     assert folder.parent == cache and folder.name.endswith("-onnx")
-    assert choice.reason == f"OpenVINO is installed, the fastest CPU runtime here; exported the network to {folder}"
+    assert choice.reason == f"OpenVINO is installed, the fastest CPU backend; exported the network to {folder}"
     assert choice.describe() == f"backend openvino (auto: {choice.reason})"
     assert [r.getMessage() for r in caplog.records] == [choice.describe()]
     clip = test_clip(4)
@@ -140,7 +140,7 @@ def test_track_cli_prints_the_backend_it_chose(tmp_path, cache, monkeypatch, cap
     args = ["track", str(frames), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
     assert main([*args, "--threads", "1"]) == 0
     printed = capsys.readouterr().out
-    assert "backend openvino (auto: OpenVINO is installed, the fastest CPU runtime here; exported the network to" in (
+    assert "backend openvino (auto: OpenVINO is installed, the fastest CPU backend; exported the network to" in (
         printed
     )
     monkeypatch.setitem(sys.modules, "openvino", None)

@@ -21,12 +21,12 @@ import torch
 
 from bdtrack.config import parse_exit_policy
 from bdtrack.tracking.engine import Engine, TorchEngine
-from bdtrack.tracking.engines_export import build_export_engine
 
 log = logging.getLogger(__name__)
 
 # The names Tracker.from_net takes; ``auto`` first because it is the default.
 BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
+EXPORTED = ("onnxruntime", "openvino")
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,9 @@ def build_engine(
         export_dir: Export folder of an exported backend (None: the cache).
         threads: Inference threads of an exported backend (None: its default).
     """
+    # Imported here: bdtrack.export.manifest imports bdtrack.tracking, whose tracker imports this module.
+    from bdtrack.tracking.engines_export import build_export_engine
+
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
     device = torch.device(device)
@@ -113,6 +116,7 @@ def _try_export(
 ) -> tuple[Engine | None, str]:
     """An engine of ``backend`` and why it was chosen, or None and why not."""
     from bdtrack.export import INSTALL_HINT, MissingDependencyError
+    from bdtrack.tracking.engines_export import build_export_engine
 
     started = time.time()
     try:
@@ -124,7 +128,7 @@ def _try_export(
     except RuntimeError as err:  # the exporter's and the runtimes' errors (ExportError, a ValueError, is raised)
         log.warning("backend auto: %s cannot run this network, PyTorch runs it: %s", backend, err)
         return None, f"{backend} could not export or compile the network ({type(err).__name__}; see the warning)"
-    why = "ONNX Runtime runs int8" if precision == "int8" else "OpenVINO is installed, the fastest CPU runtime here"
+    why = "ONNX Runtime runs int8" if precision == "int8" else "OpenVINO is installed, the fastest CPU backend"
     # A manifest older than this call: the export (or its int8 graphs) came from the cache.
     reused = (engine.manifest.root / "manifest.json").stat().st_mtime < started
     return engine, f"{why}; {'export reused from' if reused else 'exported the network to'} {engine.manifest.root}"

@@ -31,11 +31,11 @@ import numpy as np
 from bdtrack.config import parse_exit_policy
 from bdtrack.export.manifest import LAYOUT_VERSION, ExportError, Manifest, read_manifest, weights_sha256
 from bdtrack.models.exits import exit_update
+from bdtrack.tracking.backend import EXPORTED
 from bdtrack.tracking.engine import EngineOutput
 
 log = logging.getLogger(__name__)
 
-EXPORTED = ("onnxruntime", "openvino")
 
 
 @dataclass
