@@ -37,7 +37,6 @@ from bdtrack.tracking.engine import EngineOutput
 log = logging.getLogger(__name__)
 
 
-
 @dataclass
 class Maps:
     """Head outputs of one request, as the graphs give them: (1,1,H,W), (1,2,H,W), (1,2,H,W)."""
