@@ -11,9 +11,9 @@ import argparse
 import textwrap
 from pathlib import Path
 
-# bdtrack.tracking.engines_export.BACKENDS, spelled out here so that parsing does not import torch
-BACKENDS = ("torch", "onnxruntime", "openvino")
-PRECISIONS = ("fp32", "bf16")
+# bdtrack.tracking.backend.BACKENDS, spelled out here so that parsing does not import torch
+BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
+PRECISIONS = ("fp32", "bf16", "int8")
 
 # Exit statuses of every command (also in ``bdtrack --help``).
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -171,11 +171,19 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
     """``--backend``, ``--precision`` (and ``--export-dir``), as ``Tracker.from_weights`` takes them."""
     p.add_argument(
         "--backend",
-        default="torch",
+        default="auto",
         choices=BACKENDS,
-        help="what runs the network (exported backends export it on first use and cache it; default: torch)",
+        help="what runs the network: auto = OpenVINO on the CPU when it is installed and the network exports, "
+        "else PyTorch (the command prints which and why); exported backends export the network on first use "
+        "and cache it (default: auto)",
     )
-    p.add_argument("--precision", default="fp32", choices=PRECISIONS, help="network precision (default: fp32)")
+    p.add_argument(
+        "--precision",
+        default="fp32",
+        choices=PRECISIONS,
+        help="network precision: bf16 in PyTorch and OpenVINO, int8 in ONNX Runtime (graphs quantised on "
+        "first use, calibrated on the synthetic train split; auto picks onnxruntime for it) (default: fp32)",
+    )
     add_export_dir_argument(p)
 
 
@@ -190,7 +198,7 @@ def check_network_options(args: argparse.Namespace) -> None:
         return
     given = [f"--weights {args.weights}"] if args.weights else []
     given += [f"--export-dir {args.export_dir}"] if args.export_dir else []
-    given += [f"--backend {args.backend}"] if args.backend != "torch" else []
+    given += [f"--backend {args.backend}"] if args.backend != "auto" else []
     given += [f"--precision {args.precision}"] if args.precision != "fp32" else []
     if given:
         raise UsageError(f"{', '.join(given)} given, but --tracker {args.tracker} has no network")

@@ -112,7 +112,8 @@ def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -
         for b, g in net.exit_gates.items()
     ]
     try:
-        tracker = Tracker.from_net(net, TrackConfig(exit_policy="full"), device=str(next(net.parameters()).device))
+        device = str(next(net.parameters()).device)
+        tracker = Tracker.from_net(net, TrackConfig(exit_policy="full"), device=device, backend="torch")  # hooks
         tracker.initialize(clip.frame(0), clip.box(0))
         for i in range(1, len(clip)):
             tracker.track(clip.frame(i))
@@ -418,8 +419,12 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     for backend, precision, policy in plan:
         name = f"{backend} {precision} {policy}"
         row = Row(name, backend, precision, policy)
-        if backend == "onnxruntime" and precision != "fp32":
+        if backend == "onnxruntime" and precision == "bf16":
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
+            rows.append(row)
+            continue
+        if precision == "int8" and backend != "onnxruntime":
+            row.error = "int8 runs in the onnxruntime backend (static quantisation, bdtrack.export.quantize)"
             rows.append(row)
             continue
         if precision == "bf16" and not bf16[backend]:

@@ -31,11 +31,10 @@ import numpy as np
 from bdtrack.config import parse_exit_policy
 from bdtrack.export.manifest import LAYOUT_VERSION, ExportError, Manifest, read_manifest, weights_sha256
 from bdtrack.models.exits import exit_update
+from bdtrack.tracking.backend import EXPORTED
 from bdtrack.tracking.engine import EngineOutput
 
 log = logging.getLogger(__name__)
-
-BACKENDS = ("torch", "onnxruntime", "openvino")
 
 
 @dataclass
@@ -245,13 +244,24 @@ def cache_root() -> Path:
     return Path(base) / "bdtrack" / "exports"
 
 
+def export_folder(
+    net: Any, export_dir: str | Path | None = None, runtime_format: str = "onnx", digest: str | None = None
+) -> Path:
+    """``export_dir``, or the cache folder of ``net``: named by the hash of its config and weights
+    (:func:`~bdtrack.export.manifest.weights_sha256`), so that one network is exported once for every run
+    and precision (fp32 and bf16 are compile-time choices of the same graphs)."""
+    if export_dir is not None:
+        return Path(export_dir)
+    return cache_root() / f"{(digest or weights_sha256(net))[:20]}-{runtime_format}"
+
+
 def ensure_export(net: Any, export_dir: str | Path | None = None, runtime_format: str = "onnx") -> Manifest:
     """The export of ``net`` in ``export_dir`` (or the cache), written first when missing or stale.
 
     A given ``export_dir`` that holds an export of other weights is an error rather than overwritten.
     """
     digest = weights_sha256(net)
-    folder = Path(export_dir) if export_dir is not None else cache_root() / f"{digest[:20]}-{runtime_format}"
+    folder = export_folder(net, export_dir, runtime_format, digest)
     if (folder / "manifest.json").is_file():
         try:
             manifest = read_manifest(folder)
@@ -292,7 +302,9 @@ def build_export_engine(
     Args:
         net: The network; None runs the export in ``export_dir`` as it is.
         backend: ``onnxruntime`` or ``openvino``.
-        precision: ``fp32``, or ``bf16`` (OpenVINO only).
+        precision: ``fp32``; ``bf16`` (OpenVINO only); ``int8`` (ONNX Runtime only: the int8 graphs of
+            :func:`bdtrack.export.quantize.quantize_export`, calibrated on the synthetic train split, in a
+            subfolder of the export, made on first use).
         exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
         export_dir: Export folder to use or create; None: the cache (:func:`cache_root`).
         threads: Inference threads; None: the runtime's default (all cores).
@@ -303,7 +315,7 @@ def build_export_engine(
     elif backend == "openvino":
         from bdtrack.tracking.engines_openvino import OpenVinoGraphs as runtime_cls
     else:
-        raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+        raise ValueError(f"exported backend {backend!r} is not one of {', '.join(EXPORTED)}")
     _graph_policy(exit_policy)
     runtime_cls.check(precision)
     if net is None:
@@ -312,4 +324,8 @@ def build_export_engine(
         manifest = read_manifest(export_dir)
     else:
         manifest = ensure_export(net, export_dir)
+    if precision == "int8" and not manifest.quantization:
+        from bdtrack.export.quantize import quantize_export
+
+        manifest = quantize_export(manifest)  # its int8 subfolder, made on first use
     return ExportedEngine(runtime_cls(manifest, precision, threads), manifest, exit_policy, speculate)
