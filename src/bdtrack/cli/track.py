@@ -51,7 +51,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--tracker",
         default="bdtrack",
         type=tracker_value,
-        help="bdtrack (default) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME "
+        "with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
     )
     p.add_argument(
         "--weights",
@@ -79,8 +80,8 @@ def build(args: argparse.Namespace, threads: int):
     from bdtrack.tracking import Tracker
 
     kind, name = parse_tracker(args.tracker)
-    if kind == "opencv":
-        return build_tracker(TrackerSpec(kind, name))
+    if kind in ("opencv", "correlation"):
+        return build_tracker(TrackerSpec(kind, name, device=args.device))
     return Tracker.from_weights(
         args.weights,
         TrackConfig(exit_policy=args.exit_policy),
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     threads = resolve_threads(args.threads)
     set_threads(threads)
     source = FrameSource(args.source)
-    opencv = args.tracker.startswith("opencv:")
+    opencv = args.tracker != "bdtrack"  # an OpenCV peer or the correlation baseline: no blocks
     blocks, times = [], []
     n = 0
     with contextlib.ExitStack() as stack:
