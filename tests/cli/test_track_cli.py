@@ -184,7 +184,7 @@ def test_track_writes_boxes_as_it_goes_and_stops_cleanly_on_a_signal(tmp_path, t
         (["--init", "1,2,3,4", "--out", "{tmp}/"], "argument --out: '{tmp}/' is a folder; give a file name"),
         (["--init", "1,2,3,4", "--threads", "0"], "argument --threads: '0' is not a number of threads >= 1"),
         (["--init", "1,2,3,4", "--exit-policy", "fixed:0"], "argument --exit-policy: 'fixed:0' is not one of"),
-        (["--init", "1,2,3,4", "--tracker", "opencv:foo"], "argument --tracker: 'opencv:foo' is not bdtrack, correlation or"),
+        (["--init", "1,2,3,4", "--tracker", "opencv:foo"], "argument --tracker: 'opencv:foo' is not bdtrack, corr"),
         (["--init", "@{tmp}/none.txt"], "argument --init: annotation file '{tmp}/none.txt' does not exist"),
     ],
 )

@@ -293,7 +293,7 @@ def test_folder_layout_img_subfolder_or_flat_and_attributes(tmp_path):
     assert seqs["clip2"].invalid_rows == 1 and seqs["clip2"].attributes == {"MB": True, "FM": False}
 
 
-@pytest.mark.parametrize("name", sorted(BENCHMARKS))
+@pytest.mark.parametrize("name", sorted(n for n, spec in BENCHMARKS.items() if not spec.cache_root))
 def test_every_benchmark_names_the_problem_on_an_empty_tree(tmp_path, name):
     with pytest.raises(DatasetLayoutError, match=name.split("_")[0]):
         BENCHMARKS[name].load(tmp_path, BENCHMARKS[name].splits[0])

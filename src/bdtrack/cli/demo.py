@@ -43,6 +43,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="real: the realclips benchmark (default); synthetic: a generated clip",
     )
     p.add_argument(
+        "--sequences",
+        help="real source: comma-separated targets to track (default: every real target of realclips)",
+    )
+    p.add_argument(
         "--video-sequence",
         default="bikes_cyclist",
         help="real source: the sequence drawn into demo.mp4 (default: bikes_cyclist)",
@@ -90,6 +94,12 @@ def _sequences(args: argparse.Namespace, out: Path):
     from bdtrack.evaluation.benchmarks.realclips import load_realclips
 
     sequences = load_realclips(out / "realclips_frames", "real")
+    if args.sequences:
+        wanted = [n.strip() for n in args.sequences.split(",") if n.strip()]
+        unknown = sorted(set(wanted) - {s.name for s in sequences})
+        if unknown:
+            raise ValueError(f"--sequences: {', '.join(unknown)} not among the real targets of realclips")
+        sequences = [s for s in sequences if s.name in set(wanted)]
     frames = sum(len(s) for s in sequences)
     print(f"real footage: {len(sequences)} annotated targets, {frames} frames (docs/realclips.md)")
     return [(s.name, [s.frame(i) for i in range(len(s))], s.boxes, ~np.asarray(s.visible)) for s in sequences]
