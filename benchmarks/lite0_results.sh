@@ -1,20 +1,25 @@
 #!/usr/bin/env bash
-# The hybrid bundled model (EfficientNet-Lite0 stem + DeiT-tiny-width blocks, configs/synth_lite0.yaml)
+# The hybrid model's training chain (EfficientNet-Lite0 stem + DeiT-tiny-width blocks, configs/synth_lite0.yaml)
 # and its real-footage and synthetic results, from scratch. Steps: data train eval analyze (default: all).
 # Usage: benchmarks/lite0_results.sh WORK_DIR [STEP...]
-# Every step resumes or skips what is done: rerun after an interruption.
+# Every step resumes or skips what is done: rerun after an interruption. Training runs at one thread.
+# Status (see docs/training.md, "The hybrid chain"): stages 1 and 2 ran; stage 2 was still training when its
+# session ended, and this model is not bundled yet.
 set -euo pipefail
 work=${1:?usage: $0 WORK_DIR [data|train|eval|analyze ...]}
 shift
 steps=${*:-data train eval analyze}
 bd=${BDTRACK:-bdtrack}
+py=${PYTHON:-python}
 export OMP_NUM_THREADS=1
 train_a=$work/synth_train_1000   # 80 train sequences, base photos (no frame of the real-footage clips)
 train_b=$work/synth_train_1001   # 80 more (seed 1001), from stage 2 on
-val=$work/synth_val_1003         # 10 train-split sequences nobody trains on: DEEM calibration, tracker defaults
+stills=$work/stills_real         # still pairs: package, wallpaper and opencv-doc photos, random part targets
 test_root=$work/synth_test       # the synthetic test split (100 sequences, seed 2000)
 real_root=$work/realclips        # frame cache of the real-footage benchmark
 results=$work/results
+s1=$work/runs/lite0_s1
+s2=$work/runs/lite0_s2
 
 for step in $steps; do
   case $step in
@@ -25,29 +30,36 @@ for step in $steps; do
     }
     synth "$train_a" train 1000 80
     synth "$train_b" train 1001 80
-    synth "$val" train 1003 10
     synth "$test_root" test 2000 100
+    # The stills' photos: apt-get install plasma-workspace-wallpapers mate-backgrounds; opencv-doc extracted.
+    if [ ! -d "$work/opencv-doc" ]; then
+      (cd "$work" && apt-get download opencv-doc && dpkg-deb -x opencv-doc_*.deb opencv-doc)
+    fi
+    $py benchmarks/stills/build_photos.py "$work/photos" --opencv-doc "$work/opencv-doc"
+    $bd data stills --out "$stills" --package-photos --photos "$work/photos/backgrounds" \
+      --photos "$work/photos/opencv" --boxes-per-image 150 --seed 2
     ;;
   train)
-    # Stage 1: full depth, every block trained (the gates wait for stage 2), 4e-4, on 80 sequences.
-    # It was stopped after epoch S1_EPOCHS of its 40 (see the model card); stage 2 starts from that checkpoint.
-    s1_epochs=${S1_EPOCHS:-20}
-    start=(); [ -d "$work/runs/lite0_s1/checkpoints" ] && start=(--resume auto)
-    if [ ! -f "$work/runs/lite0_s1/checkpoints/ckpt_$(printf %04d "$s1_epochs")_000000.pt" ]; then
-      echo "stage 1 runs until ckpt_$(printf %04d "$s1_epochs")_000000.pt exists; stop it then and rerun 'train'"
+    # Stage 1: full depth, every block trained (the gates wait for a later stage), 4e-4, on 80 sequences.
+    # Configured for 40 epochs, stopped after epoch 5: its real-footage scores showed that synthetic
+    # scenes alone do not transfer (docs/training.md), and stage 2 starts from that checkpoint.
+    if [ ! -f "$s1/checkpoints/ckpt_0005_000000.pt" ]; then
+      start=(); [ -d "$s1/checkpoints" ] && start=(--resume auto)
+      echo "stage 1: stop it (Ctrl-C) once $s1/checkpoints/ckpt_0005_000000.pt exists, then rerun 'train'"
       $bd train configs/synth_lite0.yaml "data.datasets=[{name: uav123, root: $train_a}]" train.progress=false \
-        --out "$work/runs/lite0_s1" "${start[@]}"
+        --out "$s1" "${start[@]}"
     fi
-    # Stage 2: deep supervision at depths 7..12, the exit gates trained on the per-sample oracle target
-    # (exit_loss oracle), MBRV at every supervised depth, 1e-4, on 160 sequences.
-    start=(--init-from "$work/runs/lite0_s1/checkpoints/ckpt_$(printf %04d "$s1_epochs")_000000.pt")
-    [ -d "$work/runs/lite0_s2/checkpoints" ] && start=(--resume auto)
-    $bd train configs/synth_lite0.yaml "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}]" \
-      train.progress=false train.epochs=${S2_EPOCHS:-12} train.lr=1e-4 train.lr_drop_epoch=${S2_DROP:-9} \
-      train.deem_start_epoch=0 'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' \
-      train.exit_loss=oracle train.exit_delta=0.05 train.br_depths=every \
-      --out "$work/runs/lite0_s2" "${start[@]}"
-    python benchmarks/bundle_model.py "$work/runs/lite0_s1" "$work/runs/lite0_s2" --out "$work/bdtrack_lite0.safetensors"
+    # Stage 2: half of the pairs from real photographs (still pairs with random part targets), simulated
+    # frame borders on half of the crops, 160 synthetic sequences; full depth, 4e-4, 30 epochs.
+    start=(--init-from "$s1/checkpoints/ckpt_0005_000000.pt")
+    [ -d "$s2/checkpoints" ] && start=(--resume auto)
+    $bd train configs/synth_lite0.yaml \
+      "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]" \
+      data.border_prob=0.5 train.epochs=30 train.lr_drop_epoch=24 train.progress=false --out "$s2" "${start[@]}"
+    # Stage 3 (planned): the exit gates, with deep supervision at depths 7..12 and the oracle exit loss:
+    #   'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle
+    #   train.deem_start_epoch=0 train.lr=1e-4, from stage 2's last checkpoint; then bdtrack calibrate.
+    $py benchmarks/bundle_model.py "$s1" "$s2" --out "$work/bdtrack_lite0.safetensors"
     ;;
   eval)
     w=$work/bdtrack_lite0.safetensors
