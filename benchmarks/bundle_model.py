@@ -61,12 +61,31 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", type=Path, help="run folders, first stage first")
     p.add_argument("--out", required=True, type=Path, help="output .safetensors")
+    p.add_argument(
+        "--checkpoint", type=Path, help="this checkpoint of the last stage instead of its newest (e.g. an epoch's end)"
+    )
+    p.add_argument(
+        "--drop-gates",
+        action="store_true",
+        help="ship without exit gates (model.deem=false: full depth) when the chain has not trained them yet",
+    )
     args = p.parse_args()
 
     stages = [_stage(run) for run in args.runs]
     _check_chain(args.runs, [config for config, _ in stages])
-    net, ckpt, trained = network_from_run(args.runs[-1])
+    if args.checkpoint is not None and args.checkpoint.resolve().parent.parent != args.runs[-1].resolve():
+        raise SystemExit(f"--checkpoint {args.checkpoint} is not a checkpoint of the last stage {args.runs[-1]}")
+    net, ckpt, trained = network_from_run(args.checkpoint or args.runs[-1])
     extra = {"source_checkpoint": ckpt.name, **trained}
+    if args.drop_gates:
+        import dataclasses
+
+        from bdtrack.models import build_model
+
+        state = {k: v for k, v in net.state_dict().items() if not k.startswith("exit_gates.")}
+        net = build_model(dataclasses.replace(net.cfg, deem=False))
+        net.load_state_dict(state)
+        extra["exit_gates"] = "dropped: the chain has not trained them yet (model.deem=false, full depth)"
     commands = []
     for i, (config_text, env) in enumerate(stages, 1):
         extra[f"run_config_stage{i}"] = config_text
