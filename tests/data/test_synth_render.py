@@ -11,7 +11,7 @@ import pytest
 from tests.data import synth_helpers as sh
 
 from bdtrack.data.synth.attributes import ATTRIBUTES, AttributeThresholds, compute_attributes
-from bdtrack.data.synth.camera import CameraTrack, homography, project
+from bdtrack.data.synth.camera import CameraTrack, Intrinsics, ground_footprint, homography, project
 from bdtrack.data.synth.render import MIN_VISIBLE, clip_polygon, line_kernel, polygon_area, render
 from bdtrack.data.synth.scene import Lighting
 from bdtrack.data.synth.targets import Actor, GroundPath, recolour
@@ -85,6 +85,31 @@ def test_homography_nadir_maps_the_aim_to_the_image_centre_at_focal_over_altitud
     q = project(tilted, np.array([[0.0, 0.0], [0.0, -40.0], [0.0, -50.0], [0.0, 40.0], [0.0, 50.0]]))
     assert q[1, 1] < q[0, 1] < q[3, 1]
     assert abs(q[2, 1] - q[1, 1]) < abs(q[4, 1] - q[3, 1])
+
+
+def test_ground_footprint_holds_with_the_world_origin_behind_the_camera_and_refuses_the_horizon() -> None:
+    intr = Intrinsics.from_fov(640, 360, 70.0)
+    half = np.array([(intr.width - 1) / 2, (intr.height - 1) / 2])
+    image_corners = half + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+    # Nadir at altitude f: one image px per world unit, the footprint is the image around the aim.
+    nadir = homography(intr, np.array([10.0, -4.0]), intr.focal, 0.0, 0.0, np.zeros(3))
+    np.testing.assert_allclose(ground_footprint(nadir, intr), image_corners - half + [10.0, -4.0], atol=1e-9)
+    # Tilted 20 deg towards -Y, 3000 units on from the origin: the origin lies behind the camera, so its
+    # depth h[2, 2], which homography() divides by, is negative and flips the matrix's sign.
+    far = homography(intr, np.array([0.0, -3000.0]), 300.0, 0.0, math.radians(20), np.zeros(3))
+    assert np.linalg.det(far) < 0
+    footprint = ground_footprint(far, intr)
+    np.testing.assert_allclose(project(far, footprint), image_corners, atol=1e-6)
+    np.testing.assert_allclose(ground_footprint(-far, intr), footprint)
+    assert cv2.pointPolygonTest(footprint.astype(np.float32), (0.0, -3000.0), False) > 0
+    # Tilted 80 deg, the top corners look above the horizon.
+    with pytest.raises(ValueError, match="camera sees the horizon"):
+        ground_footprint(homography(intr, np.zeros(2), 300.0, 0.0, math.radians(80), np.zeros(3)), intr)
+    # The margin below the horizon: 90 deg less the corner ray's angle off the axis at nadir, negative at 80.
+    corner_off_axis = math.atan(np.hypot(*(half / intr.focal)))
+    margin = CameraTrack.static(1, (0.0, 0.0), 300.0).horizon_margin(intr)
+    np.testing.assert_allclose(margin, [math.pi / 2 - corner_off_axis], atol=1e-12)
+    assert CameraTrack.static(1, (0.0, 0.0), 300.0, tilt=math.radians(80)).horizon_margin(intr)[0] < 0
 
 
 def _mask_pixels(p, t: int) -> np.ndarray:

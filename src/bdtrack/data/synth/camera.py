@@ -58,18 +58,26 @@ def gimbal_rotation(yaw: float, tilt: float) -> np.ndarray:
     return _rx(-tilt) @ _rz(yaw)
 
 
+def _shaken(r0: np.ndarray, shake: np.ndarray) -> np.ndarray:
+    """The gimbal's rotation ``r0`` with the (roll, pitch, yaw) jitter ``shake`` applied after it."""
+    return _rz(shake[0]) @ _rx(shake[1]) @ _ry(shake[2]) @ r0
+
+
 def homography(
     intr: Intrinsics, aim: np.ndarray, altitude: float, yaw: float, tilt: float, shake: np.ndarray
 ) -> np.ndarray:
     """Ground-to-image homography of a camera whose gimbal aims its optical axis at ``aim``.
 
     ``shake`` (roll, pitch, yaw jitter in radians) is applied after the aim: it moves the picture, as a
-    gust does, without moving the camera.
+    gust does, without moving the camera. The matrix is scaled to ``h[2, 2] = 1``; ``h[2, 2]`` is the depth
+    of the world origin, so the scale is negative while the origin lies behind the camera (a tilted camera
+    far from where the flight started): :func:`ground_footprint` reads the orientation back from the
+    determinant.
     """
     r0 = gimbal_rotation(yaw, tilt)
     axis = r0.T @ np.array([0.0, 0.0, 1.0])
     centre = np.asarray(aim, dtype=np.float64) - altitude * axis[:2] / axis[2]
-    r = _rz(shake[0]) @ _rx(shake[1]) @ _ry(shake[2]) @ r0
+    r = _shaken(r0, shake)
     m = np.array([[1, 0, -centre[0]], [0, 1, -centre[1]], [0, 0, altitude]], dtype=np.float64)
     h = intr.matrix @ r @ m
     return h / h[2, 2]
@@ -89,12 +97,20 @@ def local_scale(h: np.ndarray, point: np.ndarray, eps: float = 0.5) -> float:
     return float(math.sqrt(abs(np.linalg.det(jac))))
 
 
+def _image_corners(intr: Intrinsics) -> np.ndarray:
+    """(4, 2) centres of the corner pixels, clockwise from the top left."""
+    w, hh = intr.width - 1, intr.height - 1
+    return np.array([[0, 0], [w, 0], [w, hh], [0, hh]], dtype=np.float64)
+
+
 def ground_footprint(h: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """World corners of the image (4, 2); raises if a corner ray does not reach the ground."""
-    w, hh = intr.width - 1, intr.height - 1
-    corners = np.array([[0, 0, 1], [w, 0, 1], [w, hh, 1], [0, hh, 1]], dtype=np.float64)
+    corners = np.concatenate([_image_corners(intr), np.ones((4, 1))], axis=1)
     world = (np.linalg.inv(h) @ corners.T).T
-    if np.any(world[:, 2] <= 1e-9 * np.abs(world).max()):
+    # A corner ray meets the ground in front of the camera when its w has the sign of h's scale c. A camera
+    # above the ground has h = c K R M (module docstring) with det(K R M) = focal^2 * altitude > 0, so
+    # det(h) has the sign of c^3, that is of c; h[2, 2] = 1 does not fix it (see homography()).
+    if np.any(world[:, 2] * np.sign(np.linalg.det(h)) <= 1e-9 * np.abs(world).max()):
         raise ValueError("camera sees the horizon: an image corner does not map onto the ground plane")
     return world[:, :2] / world[:, 2:3]
 
@@ -124,6 +140,18 @@ class CameraTrack:
 
     def __len__(self) -> int:
         return len(self.altitude)
+
+    def horizon_margin(self, intr: Intrinsics) -> np.ndarray:
+        """(T,) how far below the horizon the image corner nearest to it looks, radians: the smallest
+        depression of the four corner rays (the footprint is finite while it is above zero)."""
+        rays_cam = np.linalg.inv(intr.matrix) @ np.concatenate([_image_corners(intr), np.ones((4, 1))], axis=1).T
+        rays_cam /= np.linalg.norm(rays_cam, axis=0)
+        out = np.empty(len(self))
+        for t in range(len(self)):
+            # World directions of the rays; world Z points into the ground.
+            down = (_shaken(gimbal_rotation(self.yaw[t], self.tilt[t]), self.shake[t]).T @ rays_cam)[2]
+            out[t] = math.asin(float(np.clip(down.min(), -1.0, 1.0)))
+        return out
 
     def homographies(self, intr: Intrinsics) -> np.ndarray:
         return np.stack(

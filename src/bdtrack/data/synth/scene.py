@@ -1,8 +1,8 @@
 """The plan of one synthetic sequence: every random decision, drawn once from the sequence's seed.
 
-:func:`sample_scene` draws a :class:`ScenePlan`; :mod:`bdtrack.data.synth.render` turns it into frames and
-geometry. A plan can also be assembled by hand from the same parts (tests do), so the renderer never knows
-whether its input was random.
+:func:`sample_scene` draws a :class:`ScenePlan` (its first draws, up to the camera's flight, are
+:func:`sample_flight`); :mod:`bdtrack.data.synth.render` turns it into frames and geometry. A plan can also
+be assembled by hand from the same parts (tests do), so the renderer never knows whether its input was random.
 """
 
 from __future__ import annotations
@@ -268,19 +268,56 @@ def _heading_of(centre: np.ndarray, fallback: float) -> np.ndarray:
     return np.unwrap(heading)
 
 
-def sample_scene(
+@dataclass(frozen=True)
+class TargetFlight:
+    """What a sequence draws first: the scenario, the camera, the target's look, its path and the flight.
+
+    Attributes:
+        flags: The planned scenario (``SCENARIO_PROBS`` keys, plus ``gusts`` forced by long exposures).
+        intrinsics: Image size and focal length.
+        scale0: Image pixels per world unit at the start.
+        source: The target's photo; ``image`` its pixels, ``crop`` (x, y, w, h) the cut-out's rectangle.
+        long_px: The target's length in image pixels at the start; ``aspect`` its length over its width.
+        shape: ``rect`` or ``ellipse``.
+        sprite_long: The sprite's length in pixels; ``feather`` its edge softness.
+        base_speed: The target's cruising speed, world units per frame; ``speed`` (T,) its speed profile.
+        heading0: The target's first heading, radians.
+        path: The target's ground path.
+        camera: The flight after it.
+    """
+
+    flags: dict
+    intrinsics: Intrinsics
+    scale0: float
+    source: ImageSource
+    image: np.ndarray
+    crop: tuple[int, int, int, int]
+    long_px: float
+    aspect: float
+    shape: str
+    sprite_long: float
+    feather: float
+    base_speed: float
+    speed: np.ndarray
+    heading0: float
+    path: GroundPath
+    camera: CameraTrack
+
+
+def _target_scale(width: int) -> float:
+    """Target sizes are quoted for 640-pixel-wide frames and scale with the frame width."""
+    return float(np.clip(width / 640.0, 0.25, 3.0))
+
+
+def sample_flight(
     rng: np.random.Generator,
     pool: SourcePool,
-    name: str,
     size: tuple[int, int] = (640, 360),
     frames: int = 200,
     long: bool = False,
-) -> ScenePlan:
-    """Draws one sequence's plan from ``pool`` (the split's images).
-
-    ``long`` (the long split): at least three full occlusions (one per ``LONG_FRAMES_PER_OCCLUSION``
-    frames) and two out-of-view exits (one per ``LONG_FRAMES_PER_EXIT``) with re-entries elsewhere.
-    """
+) -> TargetFlight:
+    """The first draws of :func:`sample_scene` (same arguments, same stream): the camera track of a
+    sequence without its ground, look-alikes or occluders, which take most of a plan's time."""
     width, height = size
     n = int(frames)
     flags = {k: bool(rng.random() < p) for k, p in SCENARIO_PROBS.items()}
@@ -294,8 +331,7 @@ def sample_scene(
     # The target: a cut-out of a photo of this split.
     source = pool.target_photos[int(rng.integers(len(pool.target_photos)))]
     image = load_source(source)
-    # Target sizes are quoted for 640-pixel-wide frames and scale with the frame width.
-    px = float(np.clip(width / 640.0, 0.25, 3.0))
+    px = _target_scale(width)
     long_px = px * (_log_uniform(rng, 10, 28) if flags["small_target"] else _log_uniform(rng, 30, 95))
     aspect = rng.uniform(1.0, max(1.0, min(2.4, long_px / 6.0)))
     crop = _crop_for(rng, source, image, aspect)
@@ -304,7 +340,7 @@ def sample_scene(
     shape = "ellipse" if rng.random() < 0.4 else "rect"
     zoom_room = 2.6 if flags["altitude_change"] else 1.4
     sprite_long = float(np.clip(long_px * zoom_room, 24, 220))
-    sprite = cut_out(image, crop, (sprite_long, sprite_long / aspect), shape, rng.uniform(1.0, 2.5), source.name)
+    feather = rng.uniform(1.0, 2.5)
 
     # Its path on the ground (world units = image px at scale 1).
     base = _log_uniform(rng, 0.4, 3.5) / scale0
@@ -333,6 +369,48 @@ def sample_scene(
 
     style = _plan_flight(rng, n, intr, scale0, flags, long)
     camera = fly(rng, intr, path.centre, style)
+    return TargetFlight(
+        flags=flags,
+        intrinsics=intr,
+        scale0=scale0,
+        source=source,
+        image=image,
+        crop=crop,
+        long_px=long_px,
+        aspect=aspect,
+        shape=shape,
+        sprite_long=sprite_long,
+        feather=feather,
+        base_speed=base,
+        speed=speed,
+        heading0=heading0,
+        path=path,
+        camera=camera,
+    )
+
+
+def sample_scene(
+    rng: np.random.Generator,
+    pool: SourcePool,
+    name: str,
+    size: tuple[int, int] = (640, 360),
+    frames: int = 200,
+    long: bool = False,
+) -> ScenePlan:
+    """Draws one sequence's plan from ``pool`` (the split's images).
+
+    ``long`` (the long split): at least three full occlusions (one per ``LONG_FRAMES_PER_OCCLUSION``
+    frames) and two out-of-view exits (one per ``LONG_FRAMES_PER_EXIT``) with re-entries elsewhere.
+    """
+    width = size[0]
+    n = int(frames)
+    drawn = sample_flight(rng, pool, size, frames, long)
+    flags, intr, scale0 = drawn.flags, drawn.intrinsics, drawn.scale0
+    source, image, crop = drawn.source, drawn.image, drawn.crop
+    long_px, aspect, shape, sprite_long = drawn.long_px, drawn.aspect, drawn.shape, drawn.sprite_long
+    base, speed, heading0, path, camera = drawn.base_speed, drawn.speed, drawn.heading0, drawn.path, drawn.camera
+    px = _target_scale(width)
+    sprite = cut_out(image, crop, (sprite_long, sprite_long / aspect), shape, drawn.feather, source.name)
     homs = camera.homographies(intr)
     s_target = local_scale(homs[0], path.centre[0])
     target = Actor(sprite, path, (long_px / s_target) / sprite_long, "target")
