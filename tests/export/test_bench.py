@@ -128,3 +128,14 @@ def test_size_option():
     assert _size("1280x720") == (720, 1280)
     with pytest.raises(argparse.ArgumentTypeError, match="WIDTHxHEIGHT"):
         _size("720p")
+
+
+def test_a_cnn_stem_gets_its_own_row():
+    from bdtrack.config import ModelConfig
+    from bdtrack.export.bench import time_cnn_stem
+    from bdtrack.models import build_model
+
+    net = build_model(ModelConfig(stem="efficientnet_lite0", template_size=32, search_size=64, depth=2, n_enf=1))
+    row = time_cnn_stem(net.eval(), frames=3, warmup=1)
+    assert row.backend == "torch" and "CNN stem" in row.name and len(row.track_ms) == 3
+    assert all(t > 0 for t in row.track_ms) and row.summary()["fps"] > 0

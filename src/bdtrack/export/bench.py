@@ -330,6 +330,20 @@ def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, w
     return row
 
 
+def time_cnn_stem(net: BDTrackNet, frames: int, warmup: int) -> Row:
+    """The CNN patch embedding alone on one search crop per frame (PyTorch fp32; the template's runs once
+    per track): what the stem adds to every frame, as its own row."""
+    row = Row(f"torch fp32 CNN stem only ({net.cfg.stem}, one search crop)", "torch", "fp32", "-")
+    x = torch.zeros(1, 3, net.cfg.search_size, net.cfg.search_size)
+    with torch.inference_mode():
+        for i in range(frames + warmup):
+            t0 = time.perf_counter()
+            net.backbone.patch_embed(x)
+            if i >= warmup:
+                row.track_ms.append((time.perf_counter() - t0) * 1e3)
+    return row
+
+
 def time_opencv(kind: str, clip: MovingTargetClip, warmup: int) -> Row:
     """OpenCV's KCF or CSRT on the clip: ``update()`` time per frame."""
     row = Row(kind, "opencv", "-", "-")
@@ -454,6 +468,9 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             flop = 2 * float(np.mean([macs[k] for k in row.exit_layers]))
             row.extra["peak_share"] = flop / (statistics.median(row.net_ms) * 1e-3) / (peak[peak_key] * 1e12)
         rows.append(row)
+    if net.cfg.stem != "patch":
+        say("CNN stem")
+        rows.append(time_cnn_stem(net, cfg.frames, cfg.warmup))
     for kind in cfg.opencv:
         say(kind)
         rows.append(time_opencv(kind, clip, cfg.warmup))
