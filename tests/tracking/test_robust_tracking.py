@@ -39,14 +39,19 @@ def test_clip_keeps_tiny_boxes_their_size(side):
 
 @pytest.mark.parametrize(("side", "search", "template"), [(3, 32, 16), (4, 32, 16), (8, 32, 16), (12, 48, 24)])
 def test_a_tiny_target_gets_the_minimum_context(net, side, search, template):
-    t = Tracker.from_net(net, TrackConfig(min_context_side=32))
+    t = Tracker.from_net(net, TrackConfig(min_context_side=32), backend="torch")
     box = np.array([60.0, 50.0, side, side])
     assert t._crop_window(box, 4.0, 64).side == search
     assert t._crop_window(box, 2.0, 32).side == template
     win = t._crop_window(box, 4.0, 64)
     assert win.x0 + 0.5 * win.side == pytest.approx(60 + 0.5 * side, abs=0.5)  # still centred on the target
     # Without the floor (the paper) a 3 px target has a 12 px search region.
-    assert Tracker.from_net(net, TrackConfig.one_pass())._crop_window(np.array([60, 50, 3, 3.0]), 4.0, 64).side == 12
+    assert (
+        Tracker.from_net(net, TrackConfig.one_pass(), backend="torch")
+        ._crop_window(np.array([60, 50, 3, 3.0]), 4.0, 64)
+        .side
+        == 12
+    )
 
 
 @pytest.mark.parametrize("side", [3, 4, 6, 8])
@@ -54,7 +59,7 @@ def test_tracking_a_tiny_target_keeps_it_tiny(net, side):
     # size_lr 0: the size never moves, so the box stays side × side (today's rule makes it 10 × 10).
     f = _frame()
     for cfg, want in ((TrackConfig(size_lr=0.0, redetect=False), side), (TrackConfig.one_pass(), None)):
-        t = Tracker.from_net(net, cfg)
+        t = Tracker.from_net(net, cfg, backend="torch")
         t.initialize(f, (70, 50, side, side))
         for i in range(4):
             x, y, w, h = t.track(_frame(seed=i + 1)).box
@@ -78,7 +83,7 @@ def _maps(cells, feat=8, size=(0.25, 0.25)):
 
 
 def _tracker_at(net, box, **changes):
-    t = Tracker.from_net(net, TrackConfig(**changes))
+    t = Tracker.from_net(net, TrackConfig(**changes), backend="torch")
     t._box = np.array(box, dtype=np.float64)
     return t
 
@@ -131,7 +136,7 @@ def test_one_pass_config_is_the_papers_tracker(net):
 
 # ---------------------------------------------------------------------- state
 def test_state_follows_the_score_history(net):
-    t = Tracker.from_net(net, TrackConfig(lost_threshold=0.3, uncertain_threshold=0.5, state_window=3))
+    t = Tracker.from_net(net, TrackConfig(lost_threshold=0.3, uncertain_threshold=0.5, state_window=3), backend="torch")
     t.initialize(_frame(), (40, 30, 20, 16))
     got = [t._next_state(s) for s in (0.9, 0.45, 0.2, 0.1, 0.1, 0.9, 0.9)]
     # means: 0.9, 0.675, 0.517, 0.25, 0.133, 0.367, 0.633
@@ -140,11 +145,11 @@ def test_state_follows_the_score_history(net):
 
 def test_update_reports_not_ok_while_lost(net):
     f = _frame()
-    t = Tracker.from_net(net, TrackConfig(lost_threshold=1.0, uncertain_threshold=1.0, redetect=False))
+    t = Tracker.from_net(net, TrackConfig(lost_threshold=1.0, uncertain_threshold=1.0, redetect=False), backend="torch")
     t.init(f, (40, 30, 20, 16))
     ok, _ = t.update(f)
     assert ok is False and t.state == "lost"
-    t = Tracker.from_net(net, TrackConfig(lost_threshold=0.0, uncertain_threshold=0.0))
+    t = Tracker.from_net(net, TrackConfig(lost_threshold=0.0, uncertain_threshold=0.0), backend="torch")
     t.init(f, (40, 30, 20, 16))
     res = t.track(f)
     assert res.state == "tracked" and t.update(f)[0] is True
@@ -152,14 +157,14 @@ def test_update_reports_not_ok_while_lost(net):
 
 # ---------------------------------------------------------------------- re-detection
 def test_search_tiles_cover_the_frame_within_the_budget(net):
-    t = Tracker.from_net(net, TrackConfig(min_context_side=0, redetect_max_tiles=24))
+    t = Tracker.from_net(net, TrackConfig(min_context_side=0, redetect_max_tiles=24), backend="torch")
     t._anchor = np.array([10.0, 10.0, 20.0, 20.0])  # search side 80
     tiles = t.search_tiles((240, 320))
     # stride 60: 5 columns (0, 60, .., 240), 4 rows (0, 53.3, .., 160)
     assert len(tiles) == 20 and {w.side for w in tiles} == {80.0}
     assert min(w.x0 for w in tiles) == 0 and max(w.x0 + w.side for w in tiles) == 320
     assert min(w.y0 for w in tiles) == 0 and max(w.y0 + w.side for w in tiles) == 240
-    t = Tracker.from_net(net, TrackConfig(min_context_side=0, redetect_max_tiles=6))
+    t = Tracker.from_net(net, TrackConfig(min_context_side=0, redetect_max_tiles=6), backend="torch")
     t._anchor = np.array([10.0, 10.0, 20.0, 20.0])
     tiles = t.search_tiles((240, 320))
     # 100 and 125 still need 4 × 3 tiles; 156.25 needs 3 × 2.
@@ -171,7 +176,7 @@ def test_search_tiles_cover_the_frame_within_the_budget(net):
 
 
 def test_batched_tiles_equal_one_crop_at_a_time_under_dynamic_exits(net):
-    t = Tracker.from_net(net, TrackConfig(exit_policy="dynamic"))
+    t = Tracker.from_net(net, TrackConfig(exit_policy="dynamic"), backend="torch")
     t.initialize(_frame(), (40, 30, 20, 16))
     crops = np.stack([_frame(64, 64, seed=s) for s in range(5)])
     batch = t.engine.run_batch(crops)
@@ -185,7 +190,7 @@ def test_batched_tiles_equal_one_crop_at_a_time_under_dynamic_exits(net):
 def test_a_lost_track_stops_grows_its_search_then_searches_the_whole_frame(net):
     # Thresholds of 1: every frame is lost and no candidate resumes the track.
     cfg = TrackConfig(lost_threshold=1.0, uncertain_threshold=1.0, redetect_grow_frames=2, min_context_side=0)
-    t = Tracker.from_net(net, cfg)
+    t = Tracker.from_net(net, cfg, backend="torch")
     runs, batches = [], []
     run, run_batch = t.engine.run, t.engine.run_batch
     t.engine.run = lambda crop: runs.append(crop.shape) or run(crop)
@@ -203,7 +208,7 @@ def test_a_lost_track_stops_grows_its_search_then_searches_the_whole_frame(net):
 
 def test_redetect_off_keeps_following_the_argmax(net):
     cfg = TrackConfig(lost_threshold=1.0, uncertain_threshold=1.0, redetect=False)
-    t = Tracker.from_net(net, cfg)
+    t = Tracker.from_net(net, cfg, backend="torch")
     t.initialize(_frame(), (40, 30, 20, 16))
     boxes = {t.track(_frame(seed=i)).box for i in range(1, 5)}
     assert len(boxes) > 1 and t.state == "lost"
@@ -235,7 +240,7 @@ def test_the_bundled_model_finds_a_target_again_after_it_jumps():
     found = {}
     for redetect in (False, True):
         cfg = TrackConfig(lost_threshold=0.45, uncertain_threshold=0.6, state_window=3, redetect=redetect)
-        t = Tracker.from_net(bundled, cfg)
+        t = Tracker.from_net(bundled, cfg, backend="torch")
         t.initialize(frames[0], gt[0])
         res = [t.track(f) for f in frames[1:]]
         ious = iou(np.array([r.box for r in res]), gt[1:])
