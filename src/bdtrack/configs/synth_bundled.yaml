@@ -1,11 +1,11 @@
-# The model bundled with the package (src/bdtrack/assets/bdtrack_synth.safetensors): BDTrack with the
+# The first model bundled with the package (bdtrack_synth, no longer shipped: docs/models/bdtrack_synth.md): BDTrack with the
 # DeiT-tiny architecture (d 192, 12 blocks, 3 heads; DEEM with n_enf 7, MBRV on), trained from scratch on
 # the synthetic UAV train split on a 2-core CPU. Half-size crops (template 64 px, search 128 px) are what
 # one CPU session can train; everything else is the paper's recipe scaled to the budget.
 #   bdtrack data synth --out SYNTH_TRAIN --split train --sequences 80 --frames 200
 #   bdtrack train configs/synth_bundled.yaml 'data.datasets=[{name: uav123, root: SYNTH_TRAIN}]' --out RUN
 # then five continuation stages (--init-from, overrides of epochs and lr; from stage 3 on also on more
-# train sequences of other seeds): the commands are in src/bdtrack/assets/bdtrack_synth.md and
+# train sequences of other seeds): the commands are in docs/models/bdtrack_synth.md and
 # benchmarks/synth_results.sh.
 # The MBRV ablation is the same chain with train.mbrv=false (same seed, same budget).
 # The bundled weights predate the exit training below: they were trained with the paper's exit loss, so

@@ -33,7 +33,7 @@ from bdtrack.utils.io import atomic_write
 
 log = logging.getLogger(__name__)
 
-BUNDLED_WEIGHTS = Path(bdtrack.__file__).parent / "assets" / "bdtrack_synth.safetensors"
+BUNDLED_WEIGHTS = Path(bdtrack.__file__).parent / "assets" / "bdtrack_lite0.safetensors"
 
 # Fields that change parameter shapes or meaning; a checkpoint and a config must agree on them.
 _ARCH_FIELDS = (
