@@ -476,7 +476,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         rows.append(time_opencv(kind, clip, cfg.warmup))
 
     # Agreement with PyTorch fp32 under the same policy, frame by frame along each tracker's own path.
-    ref = {r.policy: r for r in rows if r.backend == "torch" and r.precision == "fp32" and not r.error}
+    ref = {r.policy: r for r in rows if r.backend == "torch" and r.precision == "fp32" and not r.error and r.boxes}
     for r in rows:
         base = ref.get(r.policy)
         if base is None or r is base or r.error or not r.boxes:
