@@ -22,11 +22,12 @@ demo: $(STAMP)
 
 # The tests of the exported runtimes run in a pytest process of their own: with OpenVINO and ONNX Runtime
 # loaded into the same process as the training tests, the suite ended in a segfault inside native code.
+# So the other process makes backend auto pick PyTorch (BDTRACK_BACKEND=torch; src/bdtrack/tracking/backend.py).
 EXPORT_TESTS := tests/export
 
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 $(PY) -m pytest $(EXPORT_TESTS)
-	HF_HUB_OFFLINE=1 $(PY) -m pytest tests $(addprefix --ignore=,$(EXPORT_TESTS))
+	HF_HUB_OFFLINE=1 BDTRACK_BACKEND=torch $(PY) -m pytest tests $(addprefix --ignore=,$(EXPORT_TESTS))
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

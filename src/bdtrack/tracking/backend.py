@@ -7,11 +7,17 @@ PyTorch runs: a CUDA device, fp16, and the exit policies that run the head at ev
 carries its reason, which the library logs and the CLIs print. The export goes to the cache
 (:func:`~bdtrack.tracking.engines_export.cache_root`), keyed by the hash of the config and weights, so
 later runs of the same network reuse it; the precision is chosen when the graphs are compiled.
+
+The environment variable ``BDTRACK_BACKEND`` (``torch``, ``onnxruntime`` or ``openvino``) makes ``auto``
+pick that backend instead, with the reason saying so: for a machine where a runtime misbehaves, and for
+the test process of the training tests (OpenVINO loaded there beside PyTorch's training ends in a
+segfault, Makefile).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,6 +104,16 @@ def build_engine(
         engine = build_export_engine(net, backend, precision, exit_policy, export_dir, threads=threads)
         return engine, BackendChoice(backend, backend, "asked for")
 
+    forced = os.environ.get("BDTRACK_BACKEND", "")
+    if forced:
+        if forced not in BACKENDS[1:]:
+            raise ValueError(f"BDTRACK_BACKEND={forced!r} (environment) is not one of {', '.join(BACKENDS[1:])}")
+        why = f"BDTRACK_BACKEND={forced} in the environment"
+        if forced == "torch":
+            choice = BackendChoice("torch", "auto", why)
+            return TorchEngine(net, device, exit_policy, precision), choice
+        engine = build_export_engine(net, forced, precision, exit_policy, export_dir, threads=threads)
+        return engine, BackendChoice(forced, "auto", why)
     reason = _torch_only(device, precision, exit_policy)
     if reason is None:
         target = "onnxruntime" if precision == "int8" else "openvino"

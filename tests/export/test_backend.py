@@ -163,3 +163,13 @@ def test_eval_resolves_auto_once_for_its_workers(net, cache, tmp_path):
     assert resolve_backend(resolved) == (resolved, "backend openvino")
     assert resolve_backend(TrackerSpec("opencv", "kcf")) == (TrackerSpec("opencv", "kcf"), None)
     np.testing.assert_equal(len(list(cache.iterdir())), 1)
+
+
+def test_the_environment_can_name_the_backend_of_auto(net, cache, monkeypatch):
+    monkeypatch.setenv("BDTRACK_BACKEND", "torch")
+    tracker = Tracker.from_net(net, TrackConfig())
+    assert isinstance(tracker.engine, TorchEngine)
+    assert "BDTRACK_BACKEND=torch" in tracker.backend.reason
+    monkeypatch.setenv("BDTRACK_BACKEND", "tensorrt")
+    with pytest.raises(ValueError, match="BDTRACK_BACKEND='tensorrt'"):
+        Tracker.from_net(net, TrackConfig())
