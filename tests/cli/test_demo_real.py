@@ -33,7 +33,7 @@ def test_demo_tracks_the_real_clips(tmp_path, capsys):
 
 
 def test_unknown_sequences_are_refused(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--video-sequence", "nope"]) == 1
+    assert main(["demo", "--out", str(tmp_path), "--video-sequence", "nope"]) == 2  # a usage error
     assert "--video-sequence 'nope'" in capsys.readouterr().err
-    assert main(["demo", "--out", str(tmp_path), "--sequences", "bikes_taxi,nope"]) == 1
-    assert "--sequences: nope not among" in capsys.readouterr().err
+    assert main(["demo", "--out", str(tmp_path), "--sequences", "bikes_taxi,nope"]) == 2
+    assert "--sequences: nope not in the real targets" in capsys.readouterr().err

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from bdtrack.cli.options import UsageError, add_command, add_device_argument, add_threads_argument
+from bdtrack.cli.options import UsageError, add_command, add_device_argument, add_threads_argument, select_sequences
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -63,12 +63,7 @@ def run(args: argparse.Namespace) -> int:
     root = resolve_root(dataset, args.root)
     split = args.split if args.split is not None else dataset.splits[0]
     sequences = dataset.load(root, split)
-    if args.sequences:
-        wanted = [s.strip() for s in args.sequences.split(",") if s.strip()]
-        unknown = sorted(set(wanted) - {s.name for s in sequences})
-        if unknown:
-            raise ValueError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
-        sequences = [s for s in sequences if s.name in set(wanted)]
+    sequences = select_sequences(sequences, args.sequences, f"{args.dataset} at {root}")
     device = resolve_device(args.device)
     net = load_model(args.weights).to(device)
     if args.delta is not None and not 0 <= args.delta <= 1:

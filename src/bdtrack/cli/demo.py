@@ -14,7 +14,14 @@ import time
 from pathlib import Path
 
 from bdtrack.cli.data_synth import parse_size
-from bdtrack.cli.options import add_backend_arguments, add_command, add_device_argument, add_threads_argument
+from bdtrack.cli.options import (
+    UsageError,
+    add_backend_arguments,
+    add_command,
+    add_device_argument,
+    add_threads_argument,
+    select_sequences,
+)
 
 PEERS = ("csrt", "kcf")
 
@@ -94,12 +101,7 @@ def _sequences(args: argparse.Namespace, out: Path):
     from bdtrack.evaluation.benchmarks.realclips import load_realclips
 
     sequences = load_realclips(out / "realclips_frames", "real")
-    if args.sequences:
-        wanted = [n.strip() for n in args.sequences.split(",") if n.strip()]
-        unknown = sorted(set(wanted) - {s.name for s in sequences})
-        if unknown:
-            raise ValueError(f"--sequences: {', '.join(unknown)} not among the real targets of realclips")
-        sequences = [s for s in sequences if s.name in set(wanted)]
+    sequences = select_sequences(sequences, args.sequences, "the real targets of realclips")
     frames = sum(len(s) for s in sequences)
     print(f"real footage: {len(sequences)} annotated targets, {frames} frames (docs/realclips.md)")
     return [(s.name, [s.frame(i) for i in range(len(s))], s.boxes, ~np.asarray(s.visible)) for s in sequences]
@@ -126,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     sequences = _sequences(args, out)
     names = [name for name, *_ in sequences]
     if args.source == "real" and args.video_sequence not in names:
-        raise ValueError(f"--video-sequence {args.video_sequence!r} is not one of {', '.join(names)}")
+        raise UsageError(f"--video-sequence {args.video_sequence!r} is not one of {', '.join(names)}")
 
     weights = args.weights or (BUNDLED_WEIGHTS if BUNDLED_WEIGHTS.is_file() else None)
     net = load_model(weights)

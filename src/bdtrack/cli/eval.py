@@ -17,15 +17,15 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from bdtrack.cli.options import (
-    UsageError,
     add_backend_arguments,
     add_command,
     add_device_argument,
     add_threads_argument,
+    add_tracker_argument,
     check_network_options,
     exit_policy_value,
     positive_int,
-    tracker_value,
+    select_sequences,
 )
 
 if TYPE_CHECKING:
@@ -48,13 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", required=True, help="benchmark name (uav123, uav123_10fps, uavdt, dtb70, ...)")
     p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
     p.add_argument("--split", help="split or subset (default: the benchmark's first)")
-    p.add_argument(
-        "--tracker",
-        default="bdtrack",
-        type=tracker_value,
-        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME "
-        "with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
-    )
+    add_tracker_argument(p)
     p.add_argument("--weights", help="BDTrack checkpoint (default: the bundled model, else an untrained network)")
     p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
     p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
@@ -174,12 +168,7 @@ def run(args: argparse.Namespace) -> int:
     root = resolve_root(dataset, args.root)
     split = args.split if args.split is not None else dataset.splits[0]
     sequences = dataset.load(root, split)
-    if args.sequences:
-        wanted = [s.strip() for s in args.sequences.split(",") if s.strip()]
-        unknown = sorted(set(wanted) - {s.name for s in sequences})
-        if unknown:
-            raise UsageError(f"--sequences: {', '.join(unknown)} not in {args.dataset} at {root}")
-        sequences = [s for s in sequences if s.name in set(wanted)]
+    sequences = select_sequences(sequences, args.sequences, f"{args.dataset} at {root}")
     suffix = ""
     if args.shard:
         i, n = parse_shard(args.shard)

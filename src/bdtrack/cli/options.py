@@ -191,6 +191,28 @@ def add_export_dir_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--export-dir", help="where an exported backend keeps its files (default: the cache)")
 
 
+def add_tracker_argument(p: argparse.ArgumentParser) -> None:
+    """``--tracker``: BDTrack, the correlation baseline or an OpenCV peer (track and eval)."""
+    p.add_argument(
+        "--tracker",
+        default="bdtrack",
+        type=tracker_value,
+        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME "
+        "with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+    )
+
+
+def select_sequences(sequences: list, names: str | None, where: str) -> list:
+    """The sequences ``--sequences a,b`` names (all when None); a name that is not there is a usage error."""
+    if not names:
+        return sequences
+    wanted = [s.strip() for s in names.split(",") if s.strip()]
+    unknown = sorted(set(wanted) - {s.name for s in sequences})
+    if unknown:
+        raise UsageError(f"--sequences: {', '.join(unknown)} not in {where}")
+    return [s for s in sequences if s.name in set(wanted)]
+
+
 def check_network_options(args: argparse.Namespace) -> None:
     """An OpenCV tracker (``--tracker opencv:NAME``) or the correlation baseline has no network: refuses the
     options of one."""

@@ -15,12 +15,12 @@ from bdtrack.cli.options import (
     add_command,
     add_device_argument,
     add_threads_argument,
+    add_tracker_argument,
     check_network_options,
     exit_policy_value,
     init_box,
     non_negative_int,
     output_file,
-    tracker_value,
 )
 
 
@@ -47,13 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the target's box in the first frame, in pixels, or @FILE: the first box of a box file "
         "(as 'bdtrack pick --save' writes it)",
     )
-    p.add_argument(
-        "--tracker",
-        default="bdtrack",
-        type=tracker_value,
-        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME "
-        "with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
-    )
+    add_tracker_argument(p)
     p.add_argument(
         "--weights",
         help="checkpoint (.safetensors/.pt, or OSTrack .pth.tar with --trust-pickle); default: the bundled model",
