@@ -3,8 +3,8 @@
 # and its real-footage and synthetic results, from scratch. Steps: data train eval analyze (default: all).
 # Usage: benchmarks/lite0_results.sh WORK_DIR [STEP...]
 # Every step resumes or skips what is done: rerun after an interruption. Training runs at one thread.
-# Status (see docs/training.md, "The hybrid chain"): stages 1 and 2 ran; stage 2 was still training when its
-# session ended, and this model is not bundled yet.
+# Status (docs/training.md, "The hybrid chain"): stages 1-3 ran and the bundled bdtrack_lite0 is stage 3's last
+# checkpoint, shipped without exit gates (--drop-gates); the gates are the next stage (below).
 set -euo pipefail
 work=${1:?usage: $0 WORK_DIR [data|train|eval|analyze ...]}
 shift
@@ -20,6 +20,7 @@ real_root=$work/realclips        # frame cache of the real-footage benchmark
 results=$work/results
 s1=$work/runs/lite0_s1
 s2=$work/runs/lite0_s2
+s3=$work/runs/lite0_s3
 
 for step in $steps; do
   case $step in
@@ -50,16 +51,26 @@ for step in $steps; do
         --out "$s1" "${start[@]}"
     fi
     # Stage 2: half of the pairs from real photographs (still pairs with random part targets), simulated
-    # frame borders on half of the crops, 160 synthetic sequences; full depth, 4e-4, 30 epochs.
-    start=(--init-from "$s1/checkpoints/ckpt_0005_000000.pt")
-    [ -d "$s2/checkpoints" ] && start=(--resume auto)
+    # frame borders on half of the crops, 160 synthetic sequences; full depth, 4e-4. Configured for 30
+    # epochs, stopped after epoch 8 for a lower learning rate (stage 3 starts from that checkpoint).
+    if [ ! -f "$s2/checkpoints/ckpt_0008_000000.pt" ]; then
+      start=(--init-from "$s1/checkpoints/ckpt_0005_000000.pt")
+      [ -d "$s2/checkpoints" ] && start=(--resume auto)
+      echo "stage 2: stop it (Ctrl-C) once $s2/checkpoints/ckpt_0008_000000.pt exists, then rerun 'train'"
+      $bd train configs/synth_lite0.yaml \
+        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]" \
+        data.border_prob=0.5 train.epochs=30 train.lr_drop_epoch=24 train.progress=false --out "$s2" "${start[@]}"
+    fi
+    # Stage 3: the same data, 1e-4, x0.1 at epoch 9, 12 epochs (runs to its end).
+    start=(--init-from "$s2/checkpoints/ckpt_0008_000000.pt")
+    [ -d "$s3/checkpoints" ] && start=(--resume auto)
     $bd train configs/synth_lite0.yaml \
       "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]" \
-      data.border_prob=0.5 train.epochs=30 train.lr_drop_epoch=24 train.progress=false --out "$s2" "${start[@]}"
-    # Stage 3 (planned): the exit gates, with deep supervision at depths 7..12 and the oracle exit loss:
+      data.border_prob=0.5 train.epochs=12 train.lr=1e-4 train.lr_drop_epoch=9 train.progress=false --out "$s3" "${start[@]}"
+    # Next (not run yet): the exit gates, from stage 3's last checkpoint, with deep supervision and the oracle loss:
     #   'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle
-    #   train.deem_start_epoch=0 train.lr=1e-4, from stage 2's last checkpoint; then bdtrack calibrate.
-    $py benchmarks/bundle_model.py "$s1" "$s2" --out "$work/bdtrack_lite0.safetensors"
+    #   train.deem_start_epoch=0 train.lr=1e-4 --init-from $s3/checkpoints/ckpt_0012_000000.pt; then bdtrack calibrate.
+    $py benchmarks/bundle_model.py "$s1" "$s2" "$s3" --drop-gates --out "$work/bdtrack_lite0.safetensors"
     ;;
   eval)
     w=$work/bdtrack_lite0.safetensors
