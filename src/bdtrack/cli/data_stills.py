@@ -31,19 +31,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
-
+    from bdtrack.data.sequence import read_frame
     from bdtrack.data.stills import StillsSettings, list_photos, package_train_photos, write_stills
 
     if not args.photos and not args.package_photos:
         raise UsageError("give --photos FOLDER and/or --package-photos")
     photos = package_train_photos() if args.package_photos else []
     for folder in args.photos:
-        for path in list_photos(Path(folder)):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                raise OSError(f"photo {path} cannot be decoded")
-            photos.append((path.stem, image))
+        photos += [(path.stem, read_frame(path)) for path in list_photos(Path(folder))]
     summary = write_stills(Path(args.out), photos, StillsSettings(boxes_per_image=args.boxes_per_image), args.seed)
     print(f"{args.out}: {summary['images']} photos, {summary['annotations']} targets (seed {summary['seed']})")
     return 0
