@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -68,3 +69,25 @@ def test_registered_and_the_shipped_annotations_load():
     assert "realclips" in BENCHMARKS
     for ann in read_annotations():
         assert len(ann.boxes) == ann.source.last_frame - ann.source.first_frame + 1
+
+
+def test_validation_clips_come_from_a_debian_tree_and_stay_out_of_all(tmp_path, monkeypatch):
+    tree = tmp_path / "unpacked"
+    clip = tree / "usr" / "share" / "doc" / "some-doc" / "walk.mp4"
+    clip.parent.mkdir(parents=True)
+    clip.write_bytes(BIKES.read_bytes())
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    _write(specs, "bikes_a", 3, 5, ["10,20,30,40", "NaN,NaN,NaN,NaN", "12,21,30,40"])
+    deb = {"module": None, "package": "some-doc", "debian": True, "path": "usr/share/doc/some-doc/walk.mp4"}
+    _write(specs, "walk_a", 7, 8, ["5,6,7,8", "6,6,7,8"], kind="validation", **deb)
+    hint = "apt-get install some-doc, or dpkg-deb -x its .deb and name the folder in BDTRACK_DEB_ROOTS"
+    with pytest.raises(DatasetLayoutError, match=re.escape(hint)):
+        load_realclips(tmp_path / "cache", "val", annotations=specs)
+    monkeypatch.setenv("BDTRACK_DEB_ROOTS", str(tree))
+    (seq,) = load_realclips(tmp_path / "cache", "val", annotations=specs)
+    assert seq.name == "walk_a" and len(seq) == 2
+    cap = cv2.VideoCapture(str(BIKES))
+    frames = [cap.read()[1] for _ in range(9)]
+    assert np.array_equal(seq.frame(1), frames[8])
+    assert [s.name for s in load_realclips(tmp_path / "cache", "all", annotations=specs)] == ["bikes_a"]
