@@ -51,13 +51,16 @@ def test_uav123_layout_and_formats(bench: Path) -> None:
         assert [p.name for p in frames] == [f"{i:06d}.jpg" for i in range(1, 6)]
         image = cv2.imread(str(frames[0]))
         assert image.shape == (96, 160, 3)
-        lines = (bench / "anno" / "UAV123" / f"{name}.txt").read_text().splitlines()
+        anno = bench / "anno" / "UAV123" / f"{name}.txt"
+        lines = anno.read_text().splitlines()
         assert len(lines) == 5
         for line in lines:
+            # Four numbers with at most 4 decimals, or a row of nan where the target is not visible.
             parts = line.split(",")
             assert len(parts) == 4
-            assert all(p == "nan" for p in parts) or all(float(p) == float(p) for p in parts)
-        boxes = read_boxes(bench / "anno" / "UAV123" / f"{name}.txt")
+            assert all(p == "nan" for p in parts) or all(re.fullmatch(r"-?\d+(\.\d{1,4})?", p) for p in parts), line
+        boxes = read_boxes(anno)
+        np.testing.assert_array_equal(boxes, np.loadtxt(anno, delimiter=",", ndmin=2))  # as numpy reads the file
         assert np.isfinite(boxes[0]).all() and (boxes[0, 2:] > 0).all()  # the first frame initialises
         finite = np.isfinite(boxes).all(axis=1)
         assert (boxes[finite, 0] >= 0).all() and (boxes[finite, 0] + boxes[finite, 2] <= 160 + 1e-6).all()
