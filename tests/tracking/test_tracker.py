@@ -3,11 +3,12 @@ import math
 import cv2
 import numpy as np
 import pytest
+import torch
 from tests.conftest import tiny_model_config
 
 from bdtrack.config import TrackConfig
 from bdtrack.models import build_model
-from bdtrack.tracking import InvalidBoxError, InvalidFrameError, Tracker, TrackResult
+from bdtrack.tracking import InvalidBoxError, InvalidFrameError, Tracker
 
 
 @pytest.fixture
@@ -19,15 +20,38 @@ def _frame(h=120, w=160, seed=0):
     return np.random.default_rng(seed).integers(0, 255, (h, w, 3), dtype=np.uint8)
 
 
-def test_track_result_and_opencv_api(tracker):
+def _net_that_answers(offset, size, score_logit=2.0):
+    """A real network whose head gives the same maps for every crop (silent towers: each map is its closing
+    bias) and whose first exit gate always fires: the tracker's geometry alone decides where the box goes."""
+    net = build_model(tiny_model_config(search_size=80))  # a 5×5 score map: the Hann window peaks at (2, 2)
+    with torch.no_grad():
+        for p in net.box_head.parameters():
+            p.zero_()
+        net.box_head.conv5_ctr.bias.fill_(score_logit)
+        net.box_head.conv5_size.bias.copy_(torch.logit(torch.tensor(size)))
+        net.box_head.conv5_offset.bias.copy_(torch.tensor(offset))
+        for block, gate in net.exit_gates.items():
+            gate.fc.weight.zero_()
+            gate.fc.bias.fill_(10.0 if int(block) == net.cfg.n_enf else -10.0)
+    return net
+
+
+def test_the_box_lands_where_the_network_points():
+    """Hand-computed: OSTrack crops (side ceil(4·sqrt(wh)), rounded origin), the Hann peak, map-back."""
+    net = _net_that_answers(offset=(1.0, 0.0), size=(0.25, 0.2))
+    tracker = Tracker.from_net(net, TrackConfig.one_pass(), backend="torch")
     f = _frame()
     tracker.initialize(f, (40, 30, 20, 16))
     res = tracker.track(f)
-    assert isinstance(res, TrackResult) and len(res.box) == 4
-    assert 0 <= res.score <= 1 and res.exit_layer in range(2, 7)
-    tracker.init(f, (40, 30, 20, 16))
+    # Search crop: side ceil(4·sqrt(320)) = 72 around (50, 38): origin (14, 2). Cell (2, 2) + offset (1, 0)
+    # of 5: (0.6, 0.4) of the crop → centre (14 + 43.2, 2 + 28.8); size (0.25, 0.2)·72 = (18, 14.4).
+    assert res.box == pytest.approx((48.2, 23.6, 18.0, 14.4), abs=1e-4)
+    assert res.score == pytest.approx(1 / (1 + math.exp(-2.0)), abs=1e-6)  # sigmoid of the score bias
+    assert (res.exit_layer, res.state, res.head_calls) == (2, "tracked", 1)  # n_enf blocks, then the gate
+    # The next frame through the OpenCV spelling: side ceil(4·sqrt(18·14.4)) = 65 around (57.2, 30.8),
+    # origin (round(24.7), round(-1.7)) = (25, -2) → centre (25 + 39, -2 + 26), size (16.25, 13).
     ok, box = tracker.update(f)
-    assert isinstance(ok, bool) and len(box) == 4
+    assert ok and box == pytest.approx((55.875, 17.5, 16.25, 13.0), abs=1e-4)
 
 
 def test_bgr_and_rgb_inputs_agree(tiny_cfg):
@@ -46,8 +70,12 @@ def test_bgr_and_rgb_inputs_agree(tiny_cfg):
 def test_gray_rgba_and_single_channel_frames(tracker):
     f = _frame()
     gray = cv2.cvtColor(f, cv2.COLOR_BGR2GRAY)
+    tracker.initialize(np.repeat(gray[:, :, None], 3, axis=2), (40, 30, 20, 16))
+    three = [tracker.track(np.repeat(gray[:, :, None], 3, axis=2)) for _ in range(2)]
     tracker.initialize(gray, (40, 30, 20, 16))
-    assert len(tracker.track(gray[:, :, None]).box) == 4
+    one = [tracker.track(gray[:, :, None]), tracker.track(gray)]
+    assert [r.box for r in one] == [r.box for r in three]  # gray is the same grey level in all three channels
+    assert [r.score for r in one] == [r.score for r in three]
     bgra = cv2.cvtColor(f, cv2.COLOR_BGR2BGRA)
     tracker.initialize(bgra, (40, 30, 20, 16))
     r1 = tracker.track(bgra)
@@ -113,8 +141,6 @@ def test_track_before_initialize(tracker):
 
 
 def test_a_degenerate_network_output_keeps_the_previous_box(tiny_cfg):
-    import torch
-
     net = build_model(tiny_cfg)
     with torch.no_grad():
         net.box_head.conv5_offset.bias.fill_(float("nan"))
