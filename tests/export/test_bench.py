@@ -1,6 +1,9 @@
 """The speed benchmark's pieces on a tiny network: one run, one table (the timings themselves are not tested)."""
 
 import argparse
+import platform
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -87,7 +90,12 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
     assert ov["net_ms"]["median"] <= ov["track_ms"]["median"] and ov["fps"] > 0
     assert ov["iou_vs_torch_fp32"] > 0.99 and ov["same_exit_vs_torch_fp32"] == 1.0
     assert set(result["matmul_peak_tflops"]) == {"torch_fp32", "torch_bf16", "openvino_fp32", "openvino_bf16"}
-    assert list(result["gmacs_by_depth"]) == ["2", "3", "4", "5", "6"]
+    # By hand, for 4 + 16 tokens of width 32 and a 4×4 head map: patch embedding 20·(3·16²)·32, each block
+    # 12·20·32² + 2·20²·32 (qkv, proj, mlp; q·kᵀ and attn·v), each gate passed 20, the three head towers
+    # 16·9·(32·32 + 32·16 + 16·8 + 8·4) each plus 16·4·(1 + 2 + 2) for their 1×1 closing convs.
+    patch, block, gate, head = 20 * 768 * 32, 12 * 20 * 32**2 + 2 * 20**2 * 32, 20, 3 * 16 * 9 * 1696 + 16 * 4 * 5
+    expected = {str(k): (patch + k * block + (k - 2) * gate + head) / 1e9 for k in range(2, 7)}
+    assert result["gmacs_by_depth"] == pytest.approx(expected, rel=1e-12)
     table = format_table(result)
     assert table.count("\n| ") == len(result["rows"]) + 1  # header + one line per row
     assert "AMX-bf16" in table and "n/a: no bf16 kernels" in table
@@ -109,18 +117,42 @@ def test_a_runtime_without_bf16_has_its_bf16_rows_skipped_with_the_reason(tmp_pa
     assert "n/a: skipped: PyTorch has no fast bf16 kernels" in table and "--bf16 yes times it anyway" in table
 
 
+def _lscpu() -> dict[str, str]:
+    """``lscpu``'s fields: the machine as util-linux sees it, not as our code reads /proc/cpuinfo."""
+    lscpu = shutil.which("lscpu")
+    if platform.machine() != "x86_64" or lscpu is None:
+        pytest.skip("needs lscpu on an x86-64 machine")
+    text = subprocess.run([lscpu], capture_output=True, text=True, check=True, env={"LC_ALL": "C"}).stdout
+    return {k.strip(): v.strip() for k, _, v in (line.partition(":") for line in text.splitlines())}
+
+
 def test_bf16_modes():
     assert bf16_support("yes") == {"torch": True, "openvino": True}
     assert bf16_support("no") == {"torch": False, "openvino": False}
-    auto = bf16_support("auto")
-    assert set(auto) == {"torch", "openvino"} and all(isinstance(v, bool) for v in auto.values())
     with pytest.raises(ValueError, match="bf16 'maybe' is not one of auto, yes, no"):
         bf16_support("maybe")
 
 
+def test_bf16_auto_follows_the_cpu_flags():
+    # oneDNN's bf16 kernels need AVX-512 (core: F, BW, VL, DQ) or AVX2-VNNI-2; OpenVINO computes in bf16 with
+    # AVX512_BF16 or AMX-BF16.
+    flags = set(_lscpu()["Flags"].split())
+    auto = bf16_support("auto")
+    assert auto["openvino"] == bool(flags & {"avx512_bf16", "amx_bf16"})
+    if {"avx512f", "avx512bw", "avx512vl", "avx512dq"} <= flags:
+        assert auto["torch"]
+    elif not flags & {"avx512f", "avx_ne_convert", "amx_bf16"}:
+        assert not auto["torch"]
+
+
 def test_hardware_info_names_the_cpu():
+    cpu = _lscpu()
     info = hardware_info()
-    assert info["cpu_count"] >= 1 and isinstance(info["cpu_model"], str) and isinstance(info["amx_bf16"], bool)
+    assert info["cpu_model"] == cpu["Model name"] and info["cpu_count"] == int(cpu["CPU(s)"])
+    assert info["cores"] == int(cpu["Core(s) per socket"]) * int(cpu["Socket(s)"])
+    flags = set(cpu["Flags"].split())
+    assert (info["amx_bf16"], info["avx512_bf16"]) == ("amx_bf16" in flags, "avx512_bf16" in flags)
+    assert info["hypervisor"] == ("Hypervisor vendor" in cpu)
     assert info["bf16"] == bf16_support("auto")
 
 
@@ -138,4 +170,6 @@ def test_a_cnn_stem_gets_its_own_row():
     net = build_model(ModelConfig(stem="efficientnet_lite0", template_size=32, search_size=64, depth=2, n_enf=1))
     row = time_cnn_stem(net.eval(), frames=3, warmup=1)
     assert row.backend == "torch" and "CNN stem" in row.name and len(row.track_ms) == 3
-    assert all(t > 0 for t in row.track_ms) and row.summary()["fps"] > 0
+    summary = row.summary()
+    assert summary["track_ms"]["median"] == sorted(row.track_ms)[1] and summary["track_ms"]["n"] == 3
+    assert summary["fps"] == pytest.approx(1000 / sorted(row.track_ms)[1]) and "exit_hist" not in summary
