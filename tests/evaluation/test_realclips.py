@@ -91,3 +91,19 @@ def test_validation_clips_come_from_a_debian_tree_and_stay_out_of_all(tmp_path, 
     frames = [cap.read()[1] for _ in range(9)]
     assert np.array_equal(seq.frame(1), frames[8])
     assert [s.name for s in load_realclips(tmp_path / "cache", "all", annotations=specs)] == ["bikes_a"]
+
+
+def test_a_grown_range_keeps_the_cached_frames_readable(tmp_path):
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    _write(specs, "bikes_a", 3, 4, ["10,20,30,40", "12,21,30,40"])
+    (seq,) = load_realclips(tmp_path / "cache", "real", annotations=specs)
+    folder = seq.frames[0].parent
+    folder_inode = folder.stat().st_ino
+    _write(specs, "bikes_b", 3, 7, ["1,2,3,4"] * 5)
+    sequences = load_realclips(tmp_path / "cache", "real", annotations=specs)
+    assert [len(s) for s in sequences] == [2, 5]
+    # The folder a concurrent evaluation reads is grown in place, never removed and replaced.
+    assert sequences[1].frames[0].parent == folder and folder.stat().st_ino == folder_inode
+    assert all(f.is_file() for f in sequences[1].frames)
+    assert not list((tmp_path / "cache").glob("*.tmp*"))

@@ -148,7 +148,8 @@ def read_annotations(folder: Path | None = None) -> list[ClipAnnotation]:
 
 
 def decode_frames(clip: Path, first: int, last: int, out_dir: Path) -> None:
-    """Writes frames ``first..last`` of ``clip`` as ``<index>.png`` into ``out_dir``, atomically per clip."""
+    """Writes frames ``first..last`` of ``clip`` as ``<index>.png`` into ``out_dir``: into a new folder renamed
+    at the end, or, when ``out_dir`` exists (a cache grown for a longer range), frame by frame."""
     import cv2
 
     cap = cv2.VideoCapture(str(clip))
@@ -171,9 +172,14 @@ def decode_frames(clip: Path, first: int, last: int, out_dir: Path) -> None:
         raise
     finally:
         cap.release()
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    tmp.rename(out_dir)
+    if not out_dir.exists():
+        tmp.rename(out_dir)
+        return
+    # A cache another process may be reading (a second evaluation of the same clip): frames are moved in one
+    # by one (each replace is atomic and the frames are the same), never deleted.
+    for f in sorted(tmp.iterdir()):
+        os.replace(f, out_dir / f.name)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _frames_ready(folder: Path, first: int, last: int) -> bool:
