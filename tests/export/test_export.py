@@ -15,7 +15,7 @@ from bdtrack.export.manifest import ExportError, read_manifest
 from bdtrack.export.onnx import export_trackervit
 from bdtrack.models import build_model
 from bdtrack.models.checkpoint import save_model
-from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD, Normalize
+from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD, Normalize
 from bdtrack.tracking.engines_export import ensure_export
 
 

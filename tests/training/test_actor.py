@@ -8,8 +8,8 @@ import torch
 from tests.training.train_helpers import make_batch, tiny_model
 
 from bdtrack.models import build_model
-from bdtrack.tracking.engine import Normalize
-from bdtrack.training.actor import BDTrackActor, ImageNormalize, TrainingModel
+from bdtrack.models.preprocess import ImageNormalize, Normalize
+from bdtrack.training.actor import BDTrackActor, TrainingModel
 from bdtrack.training.config import TrainConfig
 from bdtrack.training.losses import (
     box_cxcywh_to_xyxy,

@@ -14,7 +14,7 @@ from tests.training.train_helpers import tiny_run
 from bdtrack.data.config import DatasetEntry
 from bdtrack.data.sampler import build_loader
 from bdtrack.models.checkpoint import load_model
-from bdtrack.training.actor import ImageNormalize
+from bdtrack.models.preprocess import ImageNormalize
 from bdtrack.training.losses import box_cxcywh_to_xyxy, box_xywh_to_xyxy, giou_loss
 from bdtrack.training.runner import train_run
 

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from bdtrack.models.bdtrack import BDTrackNet
-from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD
+from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD
 
 MAP_OUTPUTS = ("score_map", "size_map", "offset_map")
 

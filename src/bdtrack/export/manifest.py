@@ -19,7 +19,7 @@ import torch
 import bdtrack
 from bdtrack.config import to_dict
 from bdtrack.models.bdtrack import BDTrackNet
-from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD
+from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD
 from bdtrack.utils.io import atomic_write_text
 
 MANIFEST_NAME = "manifest.json"

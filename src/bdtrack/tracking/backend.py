@@ -26,13 +26,14 @@ from typing import Any
 import torch
 
 from bdtrack.config import parse_exit_policy
+from bdtrack.export import INSTALL_HINT, MissingDependencyError
 from bdtrack.tracking.engine import Engine, TorchEngine
+from bdtrack.tracking.engines_export import build_export_engine
 
 log = logging.getLogger(__name__)
 
 # The names Tracker.from_net takes; ``auto`` first because it is the default.
 BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
-EXPORTED = ("onnxruntime", "openvino")
 
 
 @dataclass(frozen=True)
@@ -90,9 +91,6 @@ def build_engine(
         export_dir: Export folder of an exported backend (None: the cache).
         threads: Inference threads of an exported backend (None: its default).
     """
-    # Imported here: bdtrack.export.manifest imports bdtrack.tracking, whose tracker imports this module.
-    from bdtrack.tracking.engines_export import build_export_engine
-
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
     device = torch.device(device)
@@ -131,9 +129,6 @@ def _try_export(
     net: Any, backend: str, precision: str, exit_policy: str, export_dir: str | Path | None, threads: int | None
 ) -> tuple[Engine | None, str]:
     """An engine of ``backend`` and why it was chosen, or None and why not."""
-    from bdtrack.export import INSTALL_HINT, MissingDependencyError
-    from bdtrack.tracking.engines_export import build_export_engine
-
     started = time.time()
     try:
         engine = build_export_engine(net, backend, precision, exit_policy, export_dir, threads=threads)

@@ -3,24 +3,28 @@
 An engine takes uint8 RGB crops and returns the head's maps as numpy arrays plus the number of blocks it
 ran. :class:`TorchEngine` runs :class:`~bdtrack.models.bdtrack.BDTrackNet` in PyTorch; exported
 runtimes provide the same two methods, so the tracker's crops, window and map-back are shared by all.
+
+The exported runtimes' side is here too, without importing any runtime: :class:`GraphRuntime` (what a
+runtime of :mod:`bdtrack.tracking.engines_onnx` or :mod:`bdtrack.tracking.engines_openvino` offers the
+host loop of :class:`~bdtrack.tracking.engines_export.ExportedEngine`) and the :class:`Maps` and
+:class:`DepthResult` it returns.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 from torch import nn
 
+from bdtrack.models.preprocess import Normalize
 from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
 log = logging.getLogger(__name__)
-
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 @dataclass
@@ -45,17 +49,40 @@ class Engine(Protocol):
         ...
 
 
-class Normalize(nn.Module):
-    """uint8 (B, H, W, 3) RGB → float (B, 3, H, W), /255, ImageNet mean/std (buffers follow the device)."""
+@dataclass
+class Maps:
+    """Head outputs of one request, as the graphs give them: (1,1,H,W), (1,2,H,W), (1,2,H,W)."""
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1) * 255.0, persistent=False)
-        self.register_buffer("inv_std", 1.0 / (torch.tensor(IMAGENET_STD).view(1, 3, 1, 1) * 255.0), persistent=False)
+    score: np.ndarray
+    size: np.ndarray
+    offset: np.ndarray
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        x = images.permute(0, 3, 1, 2).float()
-        return (x - self.mean) * self.inv_std
+
+@dataclass
+class DepthResult:
+    """A ``depth_k`` request: maps at depth k, exit scores by gate, and the tokens at depth j on demand."""
+
+    maps: Maps
+    scores: dict[int, np.float32]
+    tokens: Callable[[int], Any]
+
+
+class GraphRuntime(Protocol):
+    """What a runtime offers the host loop. Token handles are opaque (numpy arrays, OpenVINO tensors)."""
+
+    def set_template(self, template: np.ndarray) -> None: ...
+
+    def depth(self, k: int, search: np.ndarray) -> DepthResult: ...
+
+    def maps(self, k: int, search: np.ndarray) -> Maps: ...
+
+    def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]: ...
+
+    def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]: ...
+
+    def head(self, tokens: Any) -> Maps: ...
+
+    def compile(self, graphs: list[str]) -> None: ...
 
 
 class TorchEngine:

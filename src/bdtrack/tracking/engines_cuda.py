@@ -27,7 +27,8 @@ from torch import nn
 from bdtrack.config import to_dict
 from bdtrack.export.graphs import BlockGraph, DepthGraph, HeadGraph, StemGraph, TemplateGraph
 from bdtrack.export.manifest import GraphSpec, Manifest, exit_rule, preprocessing
-from bdtrack.tracking.engines_export import DepthResult, ExportedEngine, Maps
+from bdtrack.tracking.engine import DepthResult, Maps
+from bdtrack.tracking.engines_export import ExportedEngine
 
 log = logging.getLogger(__name__)
 

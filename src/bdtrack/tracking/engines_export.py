@@ -21,56 +21,20 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from bdtrack.config import parse_exit_policy
 from bdtrack.export.manifest import LAYOUT_VERSION, ExportError, Manifest, read_manifest, weights_sha256
 from bdtrack.models.exits import exit_update
-from bdtrack.tracking.backend import EXPORTED
-from bdtrack.tracking.engine import EngineOutput
+from bdtrack.tracking.engine import EngineOutput, GraphRuntime, Maps
 
 log = logging.getLogger(__name__)
 
-
-@dataclass
-class Maps:
-    """Head outputs of one request, as the graphs give them: (1,1,H,W), (1,2,H,W), (1,2,H,W)."""
-
-    score: np.ndarray
-    size: np.ndarray
-    offset: np.ndarray
-
-
-@dataclass
-class DepthResult:
-    """A ``depth_k`` request: maps at depth k, exit scores by gate, and the tokens at depth j on demand."""
-
-    maps: Maps
-    scores: dict[int, np.float32]
-    tokens: Callable[[int], Any]
-
-
-class GraphRuntime(Protocol):
-    """What a runtime offers the host loop. Token handles are opaque (numpy arrays, OpenVINO tensors)."""
-
-    def set_template(self, template: np.ndarray) -> None: ...
-
-    def depth(self, k: int, search: np.ndarray) -> DepthResult: ...
-
-    def maps(self, k: int, search: np.ndarray) -> Maps: ...
-
-    def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]: ...
-
-    def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]: ...
-
-    def head(self, tokens: Any) -> Maps: ...
-
-    def compile(self, graphs: list[str]) -> None: ...
+# The backends that run an export (bdtrack.tracking.backend offers them beside torch).
+EXPORTED = ("onnxruntime", "openvino")
 
 
 class ExportedEngine:

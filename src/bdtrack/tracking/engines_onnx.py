@@ -14,7 +14,7 @@ import numpy as np
 from bdtrack.export import require
 from bdtrack.export.graphs import MAP_OUTPUTS
 from bdtrack.export.manifest import ExportError, Manifest
-from bdtrack.tracking.engines_export import DepthResult, Maps
+from bdtrack.tracking.engine import DepthResult, Maps
 
 _WHAT = "the onnxruntime backend"
 

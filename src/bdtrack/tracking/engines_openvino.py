@@ -18,7 +18,7 @@ from bdtrack.export import require
 from bdtrack.export.graphs import MAP_OUTPUTS
 from bdtrack.export.manifest import Manifest
 from bdtrack.export.openvino import PRECISIONS, compile_config
-from bdtrack.tracking.engines_export import DepthResult, Maps
+from bdtrack.tracking.engine import DepthResult, Maps
 
 _WHAT = "the openvino backend"
 

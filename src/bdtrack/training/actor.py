@@ -23,7 +23,7 @@ from torch import nn
 from bdtrack.config import ModelConfig
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.exits import oracle_targets, soft_depth
-from bdtrack.tracking.engine import IMAGENET_MEAN, IMAGENET_STD
+from bdtrack.models.preprocess import ImageNormalize
 from bdtrack.training.config import TrainConfig
 from bdtrack.training.losses import (
     blur_robust_loss,
@@ -38,22 +38,6 @@ from bdtrack.training.losses import (
 )
 
 BATCH_KEYS = ("template", "search", "template_box", "search_box")
-
-
-class ImageNormalize(nn.Module):
-    """float RGB (B, 3, H, W) in [0, 1] → (x − mean)/std with the ImageNet constants.
-
-    The float-CHW counterpart of :class:`bdtrack.tracking.engine.Normalize` (uint8 HWC): for
-    x = u8/255 both give the same values, so training and tracking see identically normalised crops.
-    """
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("inv_std", 1.0 / torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
-
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return (images - self.mean) * self.inv_std
 
 
 class TrainingModel(nn.Module):
