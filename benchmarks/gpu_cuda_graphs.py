@@ -31,7 +31,7 @@ import torch
 
 from bdtrack.cli.export import load_net
 from bdtrack.config import TrackConfig
-from bdtrack.export.bench import MovingTargetClip, Row, TimedEngine, box_iou, spread_exit_gates, time_tracker
+from bdtrack.evaluation.speed import MovingTargetClip, Row, TimedEngine, box_iou, spread_exit_gates, time_tracker
 from bdtrack.tracking.engine import TorchEngine
 from bdtrack.tracking.engines_cuda import DTYPES, cuda_graph_engine
 from bdtrack.tracking.tracker import Tracker

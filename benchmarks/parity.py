@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from bdtrack.config import TrackConfig
-from bdtrack.export.bench import MovingTargetClip, box_iou, spread_exit_gates
+from bdtrack.evaluation.speed import MovingTargetClip, box_iou, spread_exit_gates
 from bdtrack.models import build_model
 from bdtrack.models.head import decode_boxes, hann_window
 from bdtrack.tracking import Tracker

@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from bdtrack._version import __version__
 
 # name → module that defines it
 _LAZY = {

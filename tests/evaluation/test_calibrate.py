@@ -23,7 +23,7 @@ from bdtrack.evaluation.calibrate import (
     save_calibrated,
 )
 from bdtrack.evaluation.metrics import get_convention, score_sequence, summarize
-from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
+from bdtrack.evaluation.speed import MovingTargetClip, spread_exit_gates
 from bdtrack.models import build_model
 from bdtrack.models.checkpoint import load_model, read_checkpoint
 from bdtrack.tracking import Tracker

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from tests.conftest import tiny_model_config
 
-from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
+from bdtrack.evaluation.speed import MovingTargetClip, spread_exit_gates
 from bdtrack.models import build_model
 from bdtrack.models.bdtrack import BDTrackNet
 
@@ -20,7 +20,7 @@ test_clip.__test__ = False  # a helper, not a test
 
 def varied_exit_net(seed: int = 0) -> BDTrackNet:
     """A random 128/256 px network (6 blocks, d 32, n_enf 2) whose gates exit at different depths
-    (:func:`bdtrack.export.bench.spread_exit_gates` on :func:`test_clip`). The score head's bias is raised
+    (:func:`bdtrack.evaluation.speed.spread_exit_gates` on :func:`test_clip`). The score head's bias is raised
     so the top score stays above OpenCV TrackerVit's 0.2 threshold."""
     torch.manual_seed(seed)
     net = build_model(tiny_model_config(template_size=128, search_size=256)).eval()

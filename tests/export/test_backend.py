@@ -9,7 +9,7 @@ from tests.conftest import tiny_model_config
 from tests.export.export_nets import test_clip
 
 from bdtrack.config import TrackConfig
-from bdtrack.export.bench import box_iou
+from bdtrack.evaluation.speed import box_iou
 from bdtrack.models import build_model
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engine import TorchEngine

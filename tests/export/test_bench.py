@@ -9,7 +9,7 @@ from tests.conftest import tiny_model_config
 
 from bdtrack.cli.bench import _size
 from bdtrack.config import TrackConfig
-from bdtrack.export.bench import (
+from bdtrack.evaluation.speed import (
     NO_BF16,
     BenchConfig,
     MovingTargetClip,
@@ -132,7 +132,7 @@ def test_size_option():
 
 def test_a_cnn_stem_gets_its_own_row():
     from bdtrack.config import ModelConfig
-    from bdtrack.export.bench import time_cnn_stem
+    from bdtrack.evaluation.speed import time_cnn_stem
     from bdtrack.models import build_model
 
     net = build_model(ModelConfig(stem="efficientnet_lite0", template_size=32, search_size=64, depth=2, n_enf=1))

@@ -8,8 +8,8 @@ from tests.conftest import tiny_model_config
 from tests.export.export_nets import shared_export, test_clip
 
 from bdtrack.config import TrackConfig
+from bdtrack.evaluation.speed import box_iou
 from bdtrack.export import MissingDependencyError
-from bdtrack.export.bench import box_iou
 from bdtrack.export.manifest import ExportError
 from bdtrack.export.openvino import cpu_bf16
 from bdtrack.tracking import Tracker

@@ -6,11 +6,12 @@ import pytest
 from tests.export.export_nets import shared_export, test_clip
 
 from bdtrack.config import TrackConfig
-from bdtrack.export.bench import MovingTargetClip, box_iou
+from bdtrack.evaluation.speed import MovingTargetClip, box_iou
 from bdtrack.export.manifest import ExportError
-from bdtrack.export.quantize import calibration_crops, quantize_export
+from bdtrack.export.quantize import quantize_export
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engines_export import build_export_engine
+from bdtrack.tracking.int8_calibration import calibration_crops
 
 
 def _clip_sequences(n=2, frames=6):

@@ -9,7 +9,7 @@ import torch
 from tests.export.export_nets import test_clip, varied_exit_net
 
 from bdtrack.config import TrackConfig
-from bdtrack.export.bench import box_iou
+from bdtrack.evaluation.speed import box_iou
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engines_cuda import CudaGraphRuntime, cuda_graph_engine
 

@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bdtrack.cli.export import load_net
     from bdtrack.config import parse_exit_policy
-    from bdtrack.export.bench import BenchConfig, format_table, run_bench
+    from bdtrack.evaluation.speed import BenchConfig, format_table, run_bench
     from bdtrack.utils.io import atomic_write_text
     from bdtrack.utils.threads import resolve_threads
 
@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     net = load_net(args.weights, args.model)
     weights = args.weights or f"random weights of {args.model} (seed 0)"
     if args.spread_gates:
-        from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
+        from bdtrack.evaluation.speed import MovingTargetClip, spread_exit_gates
 
         spread_exit_gates(net, MovingTargetClip(60, args.size))
         weights += ", exit gates spread (--spread-gates)"

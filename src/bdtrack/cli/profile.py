@@ -30,9 +30,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from bdtrack.evaluation.speed import track_step_ms
     from bdtrack.models import build_model
     from bdtrack.models.checkpoint import load_model
-    from bdtrack.models.profile import profile, track_step_ms
+    from bdtrack.models.profile import profile
     from bdtrack.utils.env import environment_info, resolve_device
     from bdtrack.utils.threads import resolve_threads, set_threads
 

@@ -7,5 +7,6 @@ Modules: :mod:`~bdtrack.evaluation.benchmarks` (``BENCHMARKS``), :mod:`~bdtrack.
 :mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`; for the exit policies
 :mod:`~bdtrack.evaluation.costs` (MACs per frame), :mod:`~bdtrack.evaluation.depth` (accuracy against depth
 and speed, the comparison with fixed depth), :mod:`~bdtrack.evaluation.bootstrap` and
-:mod:`~bdtrack.evaluation.calibrate` (the exit threshold, the gates' ROC AUC).
+:mod:`~bdtrack.evaluation.calibrate` (the exit threshold, the gates' ROC AUC); speed:
+:mod:`~bdtrack.evaluation.speed` (``bdtrack bench``, the ``track()`` step of ``bdtrack profile``).
 """

@@ -4,9 +4,11 @@
   graphs, a full-depth graph, the ``cv2.TrackerVit`` graph).
 * :mod:`bdtrack.export.onnx` / :mod:`bdtrack.export.openvino`: writing them, with ``manifest.json``
   (:mod:`bdtrack.export.manifest`).
-* :mod:`bdtrack.export.bench`: the speed benchmark behind ``bdtrack bench``.
+* :mod:`bdtrack.export.quantize`: int8 graphs for ONNX Runtime.
 
-The runtimes that run an export are engines in :mod:`bdtrack.tracking.engines_export`.
+This package only writes graphs and imports nothing of :mod:`bdtrack.tracking`. The runtimes that run an
+export are engines in :mod:`bdtrack.tracking.engines_export`; the speed benchmark behind ``bdtrack bench``
+is :mod:`bdtrack.evaluation.speed`.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-import bdtrack
+from bdtrack._version import __version__
 from bdtrack.config import to_dict
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD
@@ -88,7 +88,7 @@ class Manifest:
     data_files: tuple[str, ...] = ()
     # How int8 graphs were made (bdtrack.export.quantize); None for float graphs.
     quantization: dict[str, Any] | None = None
-    bdtrack_version: str = bdtrack.__version__
+    bdtrack_version: str = __version__
     layout_version: int = LAYOUT_VERSION
     root: Path | None = field(default=None, compare=False)
 

@@ -8,42 +8,35 @@ too (``keep_gates_float``): each is one small linear layer whose score the exit 
 threshold, so its error would move exits for no speed. On CPUs without VNNI (AVX2 only) the weights use 7
 bits (``reduce_range``): their u8×s8 products saturate in 16 bits otherwise.
 
-Calibration crops are cut as the tracker cuts them (:mod:`bdtrack.tracking.crops`): the template around the
-first box of each sequence, search crops around the previous frame's box. The default calibration set is
-generated: sequences of the synthetic *train* split (:func:`bdtrack.data.synth.generate_sequence`), so no
-data is needed; :func:`calibration_crops` takes any sequences (a training split of the registry, a
-``folder`` tree of your own frames). The int8 graphs go into a subfolder of the fp32 export named by the
-calibration set and settings, with a manifest of their own, so a cache folder is reused across runs.
+The calibration crops (:class:`CalibrationCrops`) are cut as the tracker cuts them, by
+:mod:`bdtrack.tracking.int8_calibration` (this module writes graphs and imports nothing of the tracker): the
+default set is generated from the synthetic *train* split, so no data is needed, and
+:func:`~bdtrack.tracking.int8_calibration.calibration_crops` takes any sequences. The int8 graphs go into a
+subfolder of the fp32 export named by the calibration set and settings, with a manifest of their own, so a
+cache folder is reused across runs.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import itertools
 import json
 import logging
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bdtrack.config import TrackConfig
 from bdtrack.export import require
 from bdtrack.export.manifest import ExportError, Manifest, read_manifest
-from bdtrack.tracking.crops import crop_window, warp_crop
-from bdtrack.tracking.frames import to_rgb
 from bdtrack.utils.io import atomic_path
 
 log = logging.getLogger(__name__)
 
 # The operators quantised (the matrix products and convolutions: nearly all of the time).
 QUANTIZED_OPS = ("MatMul", "Gemm", "Conv")
-# Synthetic train sequences of the default calibration set, and frames taken from each.
-DEFAULT_SEQUENCES, DEFAULT_FRAMES = 8, 8
-DEFAULT_CALIBRATION = f"synth train seed 0, {DEFAULT_SEQUENCES} sequences x {DEFAULT_FRAMES} frames"
 
 
 @dataclass(frozen=True)
@@ -69,67 +62,17 @@ class CalibrationCrops:
         return h.hexdigest()
 
 
-def calibration_crops(
-    sequences: Iterable[tuple[str, list[np.ndarray], np.ndarray]],
-    template_size: int,
-    search_size: int,
-    frames_per_sequence: int = DEFAULT_FRAMES,
-    config: TrackConfig | None = None,
-    source: str = "",
-) -> CalibrationCrops:
-    """Template and search crops from annotated sequences, cut as the tracker cuts them.
+@dataclass(frozen=True)
+class DeferredCrops:
+    """Calibration crops made only when the int8 graphs are not there yet; their name is the int8 key.
 
-    Args:
-        sequences: (name, BGR frames, (N, 4) boxes with NaN where absent) per sequence.
-        template_size: The network's template side.
-        search_size: The network's search side.
-        frames_per_sequence: Search crops per sequence, spread evenly over its visible frames.
-        config: Crop factors and mode (default :class:`~bdtrack.config.TrackConfig`).
-        source: Name of the set, for the key.
+    Attributes:
+        source: The set's name (the same for every call that would make the same crops).
+        make: Makes the crops.
     """
-    config = config or TrackConfig()
-    templates, searches = [], []
-    for name, frames, boxes in sequences:
-        boxes = np.asarray(boxes, np.float64)
-        ok = np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
-        visible = np.flatnonzero(ok)
-        if len(visible) < 2:
-            log.warning("calibration: sequence %s has fewer than two visible boxes; skipped", name)
-            continue
-        first = int(visible[0])
-        win = crop_window(boxes[first], config.template_factor, template_size, config.crop_mode)
-        templates.append(warp_crop(to_rgb(frames[first], config.color, name), win).copy())
-        pairs = [(int(p), int(i)) for p, i in itertools.pairwise(visible)]
-        picks = np.linspace(0, len(pairs) - 1, min(frames_per_sequence, len(pairs))).round().astype(int)
-        crops = []
-        for p, i in (pairs[k] for k in picks):
-            win = crop_window(boxes[p], config.search_factor, search_size, config.crop_mode)
-            crops.append(warp_crop(to_rgb(frames[i], config.color, name), win).copy())
-        searches.append(tuple(crops))
-    if not templates:
-        raise ValueError(f"calibration set {source!r} has no sequence with two visible boxes")
-    return CalibrationCrops(tuple(templates), tuple(searches), source)
 
-
-def synthetic_calibration(
-    template_size: int,
-    search_size: int,
-    sequences: int = DEFAULT_SEQUENCES,
-    frames_per_sequence: int = DEFAULT_FRAMES,
-    seed: int = 0,
-) -> CalibrationCrops:
-    """Calibration crops from ``sequences`` generated sequences of the synthetic train split."""
-    from bdtrack.data.synth import generate_sequence
-
-    frames = 2 * frames_per_sequence + 1
-
-    def generated() -> Iterator[tuple[str, list[np.ndarray], np.ndarray]]:
-        for i in range(sequences):
-            clip = generate_sequence(seed, "train", i, (640, 360), frames)
-            yield f"synth-train-{i}", list(clip.frames), clip.boxes
-
-    source = f"synth train seed {seed}, {sequences} sequences x {frames_per_sequence} frames"  # DEFAULT_CALIBRATION
-    return calibration_crops(generated(), template_size, search_size, frames_per_sequence, source=source)
+    source: str
+    make: Callable[[], CalibrationCrops]
 
 
 def cpu_has_vnni() -> bool:
@@ -196,7 +139,7 @@ def int8_key(calibration: str, keep_gates_float: bool, reduce_range: bool) -> st
 
 def quantize_export(
     manifest: Manifest,
-    crops: CalibrationCrops | None = None,
+    crops: CalibrationCrops | DeferredCrops,
     out_dir: str | Path | None = None,
     keep_gates_float: bool = True,
     reduce_range: bool | None = None,
@@ -205,8 +148,8 @@ def quantize_export(
 
     Args:
         manifest: An fp32 ONNX export (:func:`bdtrack.export.onnx.export_onnx`).
-        crops: The calibration crops; None: :func:`synthetic_calibration` (generated only when the int8
-            folder is not there yet).
+        crops: The calibration crops, or crops to make only when the int8 folder is not there yet (the
+            synthetic set of :func:`bdtrack.tracking.int8_calibration.default_calibration`).
         out_dir: Target folder; None: ``<export>/int8-<key>`` (key: calibration set and settings).
         keep_gates_float: Leave the exit gates' layers unquantised.
         reduce_range: 7-bit weights; None: when the CPU has no VNNI (:func:`cpu_has_vnni`).
@@ -217,16 +160,15 @@ def quantize_export(
     if manifest.runtime_format != "onnx" or manifest.quantization:
         raise ExportError(f"export {manifest.root} is not an fp32 ONNX export; int8 quantises one")
     reduce_range = not cpu_has_vnni() if reduce_range is None else reduce_range
-    key = int8_key(crops.digest() if crops is not None else DEFAULT_CALIBRATION, keep_gates_float, reduce_range)
+    key = int8_key(crops.source if isinstance(crops, DeferredCrops) else crops.digest(), keep_gates_float, reduce_range)
     assert manifest.root is not None
     out = Path(out_dir) if out_dir is not None else manifest.root / f"int8-{key}"
     if (out / "manifest.json").is_file():
         cached = read_manifest(out)
         if (cached.quantization or {}).get("key") == key and cached.weights_sha256 == manifest.weights_sha256:
             return cached
-    if crops is None:
-        size = manifest.preprocessing
-        crops = synthetic_calibration(size["template"]["size"], size["search"]["size"])
+    if isinstance(crops, DeferredCrops):
+        crops = crops.make()
     quant = require("onnxruntime.quantization", "int8 quantisation")
     onnx = require("onnx", "int8 quantisation")
     out.mkdir(parents=True, exist_ok=True)

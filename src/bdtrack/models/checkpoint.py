@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-import bdtrack
+from bdtrack._version import __version__
 from bdtrack.config import ModelConfig, from_dict, to_dict
 from bdtrack.models import build_model, model_config
 from bdtrack.models.bdtrack import BDTrackNet
@@ -33,7 +33,7 @@ from bdtrack.utils.io import atomic_write
 
 log = logging.getLogger(__name__)
 
-BUNDLED_WEIGHTS = Path(bdtrack.__file__).parent / "assets" / "bdtrack_lite0.safetensors"
+BUNDLED_WEIGHTS = Path(__file__).parents[1] / "assets" / "bdtrack_lite0.safetensors"
 
 # Fields that change parameter shapes or meaning; a checkpoint and a config must agree on them.
 _ARCH_FIELDS = (
@@ -73,7 +73,7 @@ def save_model(
         state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
     meta = {
         "format": "bdtrack",
-        "bdtrack_version": bdtrack.__version__,
+        "bdtrack_version": __version__,
         "model_config": json.dumps(to_dict(net.cfg)),
         **(extra_metadata or {}),
     }

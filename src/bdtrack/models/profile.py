@@ -14,7 +14,6 @@ import statistics
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import nn
 from torch.nn.attention import SDPBackend, sdpa_kernel
@@ -94,25 +93,6 @@ def latency_at_depth(net: BDTrackNet, blocks: int, runs: int = 30, warmup: int =
         net(z, x, policy=policy)
         if device.type == "cuda":
             torch.cuda.synchronize(device)
-        if i >= warmup:
-            times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
-
-
-def track_step_ms(net: BDTrackNet, runs: int = 30, warmup: int = 5, policy: str = "full") -> float:
-    """Median ms of one ``Tracker.track()`` step on a 1280×720 frame (crop, network, window, map-back)."""
-    from bdtrack.config import TrackConfig
-    from bdtrack.tracking import Tracker
-
-    device = next(net.parameters()).device
-    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), device=str(device))
-    rng = np.random.default_rng(0)
-    frame = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
-    tracker.initialize(frame, (600, 320, 60, 50))
-    times = []
-    for i in range(warmup + runs):
-        t0 = time.perf_counter()
-        tracker.track(frame)
         if i >= warmup:
             times.append((time.perf_counter() - t0) * 1e3)
     return statistics.median(times)

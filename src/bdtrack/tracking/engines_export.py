@@ -290,6 +290,9 @@ def build_export_engine(
         manifest = ensure_export(net, export_dir)
     if precision == "int8" and not manifest.quantization:
         from bdtrack.export.quantize import quantize_export
+        from bdtrack.tracking.int8_calibration import default_calibration
 
-        manifest = quantize_export(manifest)  # its int8 subfolder, made on first use
+        size = manifest.preprocessing
+        calibration = default_calibration(size["template"]["size"], size["search"]["size"])
+        manifest = quantize_export(manifest, calibration)  # its int8 subfolder, made on first use
     return ExportedEngine(runtime_cls(manifest, precision, threads), manifest, exit_policy, speculate)

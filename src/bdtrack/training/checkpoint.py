@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-import bdtrack
+from bdtrack._version import __version__
 from bdtrack.config import to_dict
 from bdtrack.utils.io import atomic_write
 
@@ -111,7 +111,7 @@ def save_training_checkpoint(
     state = {k: v.detach().cpu() for k, v in net.state_dict().items()}
     payload = {
         "format": FORMAT,
-        "bdtrack_version": bdtrack.__version__,
+        "bdtrack_version": __version__,
         "model_config": to_dict(net.cfg),
         "state_dict": state,
         "run_config": to_dict(run_config),

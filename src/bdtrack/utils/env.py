@@ -13,10 +13,10 @@ def environment_info() -> dict[str, Any]:
     import numpy as np
     import torch
 
-    import bdtrack
+    from bdtrack._version import __version__
 
     info: dict[str, Any] = {
-        "bdtrack": bdtrack.__version__,
+        "bdtrack": __version__,
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),

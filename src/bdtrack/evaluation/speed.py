@@ -1,4 +1,6 @@
-"""The speed benchmark behind ``bdtrack bench``: every backend × precision × exit policy on one clip.
+"""Tracker speed: the benchmark behind ``bdtrack bench`` (every backend × precision × exit policy on one
+clip) and the ``track()`` step time of ``bdtrack profile`` (:func:`track_step_ms`; the network's own cost
+by depth is :mod:`bdtrack.models.profile`).
 
 For each configuration a :class:`~bdtrack.tracking.Tracker` runs a synthetic clip (a textured target
 moving over a textured background, 1280×720 by default); per frame we time ``track()`` end to end and,
@@ -34,7 +36,9 @@ import torch
 
 from bdtrack.config import TrackConfig
 from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.models.profile import exit_depths, macs_at_depth
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
+from bdtrack.tracking.engines_export import build_export_engine
 from bdtrack.tracking.tracker import Tracker
 from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
@@ -127,6 +131,23 @@ def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -
             gate.fc.weight.mul_(scale)
             gate.fc.bias.copy_(gate.fc.bias * scale - m * scale + centre)
     return net.eval()
+
+
+# ---------------------------------------------------------------------- one track() step
+def track_step_ms(net: BDTrackNet, runs: int = 30, warmup: int = 5, policy: str = "full") -> float:
+    """Median ms of one ``Tracker.track()`` step on a 1280×720 frame (crop, network, window, map-back)."""
+    device = next(net.parameters()).device
+    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), device=str(device))
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+    tracker.initialize(frame, (600, 320, 60, 50))
+    times = []
+    for i in range(warmup + runs):
+        t0 = time.perf_counter()
+        tracker.track(frame)
+        if i >= warmup:
+            times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
 
 
 # ---------------------------------------------------------------------- the machine
@@ -401,8 +422,6 @@ class BenchConfig:
 def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
     if backend == "torch":
         return TorchEngine(net, "cpu", policy, precision)
-    from bdtrack.tracking.engines_export import build_export_engine
-
     engine = build_export_engine(net, backend, precision, policy, export_dir, threads=threads)
     engine.prepare()  # no compile inside the timed frames
     return engine
@@ -410,8 +429,6 @@ def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads:
 
 def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Times every configuration on one clip and returns plain data (see :func:`format_table`)."""
-    from bdtrack.models.profile import exit_depths, macs_at_depth
-
     threads = cfg.threads or os.cpu_count() or 1
     torch.set_num_threads(threads)
     net = net.eval()
