@@ -15,7 +15,7 @@ import math
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import yaml
 
@@ -123,6 +123,69 @@ class ModelConfig:
         return 1.0 - self.exit_eps
 
 
+EXIT_POLICIES = "dynamic, full, fixed:k (k ≥ 1), patience:t (t ≥ 1), confidence:s (0 < s ≤ 1)"
+
+
+class ExitPolicy(NamedTuple):
+    """A parsed exit policy (:func:`parse_exit_policy`); ``str()`` gives its text back.
+
+    ``dynamic`` and ``full`` have no parameter; ``fixed:k`` runs k blocks; ``patience:t`` exits once the
+    argmax cell of the intermediate score map has stayed the same for t consecutive depths (PABEE);
+    ``confidence:s`` exits once the peak of the intermediate score map reaches s.
+
+    Attributes:
+        kind: ``dynamic``, ``full``, ``fixed``, ``patience`` or ``confidence``.
+        value: k (``fixed``), t (``patience``), s (``confidence``); None for the others.
+    """
+
+    kind: str
+    value: int | float | None = None
+
+    def __str__(self) -> str:
+        return self.kind if self.value is None else f"{self.kind}:{self.value}"
+
+    @property
+    def head_per_depth(self) -> bool:
+        """Whether the policy runs the head at every depth to decide (patience, confidence)."""
+        return self.kind in ("patience", "confidence")
+
+    def on_network(self, gated: bool) -> ExitPolicy:
+        """The policy a network runs: ``dynamic`` on a network without exit gates runs at full depth."""
+        return FULL if self.kind == "dynamic" and not gated else self
+
+
+DYNAMIC = ExitPolicy("dynamic")
+FULL = ExitPolicy("full")
+
+
+def parse_exit_policy(policy: str | ExitPolicy, source: str = "exit policy") -> ExitPolicy:
+    """The :class:`ExitPolicy` of ``policy`` (an already parsed one is returned as it is).
+
+    Raises:
+        ConfigError: ``policy`` is none of :data:`EXIT_POLICIES`; the message names ``source``.
+    """
+    if isinstance(policy, ExitPolicy):
+        return policy
+    if policy in ("dynamic", "full"):
+        return ExitPolicy(policy)
+    kind, _, arg = str(policy).partition(":")
+    if kind in ("fixed", "patience"):
+        try:
+            k = int(arg)
+        except ValueError:
+            k = -1
+        if k >= 1:
+            return ExitPolicy(kind, k)
+    elif kind == "confidence":
+        try:
+            s = float(arg)
+        except ValueError:
+            s = -1.0
+        if 0 < s <= 1:
+            return ExitPolicy(kind, s)
+    raise ConfigError(f"{source} {policy!r} is not one of {EXIT_POLICIES}")
+
+
 @dataclasses.dataclass(frozen=True)
 class TrackConfig:
     """Inference settings of the tracker (METHOD.md §6).
@@ -140,8 +203,9 @@ class TrackConfig:
         min_context_side: The search crop's side in image pixels is at least this, the template's in
             proportion (``template_factor / search_factor``), so that a target of a few pixels still has
             a search region; 0: the paper's crops for every size.
-        exit_policy: ``dynamic``, ``full``, ``fixed:k``, ``patience:t`` or ``confidence:s``
-            (:func:`parse_exit_policy`).
+        exit_policy: ``dynamic``, ``full``, ``fixed:k``, ``patience:t`` or ``confidence:s``, given as
+            text or as an :class:`ExitPolicy`, held as the latter. A tracker's engine runs the policy it
+            was built with; :class:`~bdtrack.tracking.Tracker` refuses a config that names another.
         color: Channel order of the frames handed in: ``bgr`` (OpenCV) or ``rgb``.
         box_update: ``argmax`` (the paper: the box at the argmax of the Hann-windowed score map, its size
             as the head gives it) or ``penalty`` (the SiamRPN family's: each cell's score times
@@ -178,7 +242,7 @@ class TrackConfig:
     hann_window: bool = True
     clip_margin: float = 2.0
     min_context_side: float = 32.0
-    exit_policy: str = "dynamic"
+    exit_policy: ExitPolicy = DYNAMIC
     color: str = "bgr"
     box_update: str = "penalty"
     penalty_k: float = 0.06
@@ -197,7 +261,8 @@ class TrackConfig:
         _check_choice("track.map_back", self.map_back, ("crop", "ostrack"))
         _check_choice("track.color", self.color, ("bgr", "rgb"))
         _check_choice("track.box_update", self.box_update, ("argmax", "penalty"))
-        parse_exit_policy(self.exit_policy, source="track.exit_policy")
+        # Given as text (YAML, overrides, TrackConfig(exit_policy="full")): parsed here, once.
+        object.__setattr__(self, "exit_policy", parse_exit_policy(self.exit_policy, source="track.exit_policy"))
         for key in ("template_factor", "search_factor"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"track.{key}={getattr(self, key)} must be positive")
@@ -228,36 +293,6 @@ class TrackConfig:
         return cls(**{**base, **changes})
 
 
-EXIT_POLICIES = "dynamic, full, fixed:k (k ≥ 1), patience:t (t ≥ 1), confidence:s (0 < s ≤ 1)"
-
-
-def parse_exit_policy(policy: str, source: str = "exit policy") -> tuple[str, int | float | None]:
-    """Splits an exit policy into (kind, parameter).
-
-    ``dynamic`` and ``full`` have no parameter; ``fixed:k`` runs k blocks; ``patience:t`` exits once the
-    argmax cell of the intermediate score map has stayed the same for t consecutive depths (PABEE);
-    ``confidence:s`` exits once the peak of the intermediate score map reaches s.
-    """
-    if policy in ("dynamic", "full"):
-        return policy, None
-    kind, _, arg = policy.partition(":")
-    if kind in ("fixed", "patience"):
-        try:
-            k = int(arg)
-        except ValueError:
-            k = -1
-        if k >= 1:
-            return kind, k
-    elif kind == "confidence":
-        try:
-            s = float(arg)
-        except ValueError:
-            s = -1.0
-        if 0 < s <= 1:
-            return kind, s
-    raise ConfigError(f"{source} {policy!r} is not one of {EXIT_POLICIES}")
-
-
 def _check_choice(key: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ConfigError(f"{key}={value!r} is not one of {', '.join(choices)}")
@@ -274,6 +309,10 @@ def _resolve_hints(cls: type) -> dict[str, Any]:
 def _coerce(value: Any, hint: Any, where: str) -> Any:
     """Converts plain YAML data to the annotated type, or raises ConfigError naming ``where``."""
     origin = typing.get_origin(hint)
+    if hint is ExitPolicy:  # parsed by the config's __post_init__, which names the key
+        if isinstance(value, (str, ExitPolicy)):
+            return value
+        raise ConfigError(f"{where} must be an exit policy ({EXIT_POLICIES}), got {value!r}")
     if dataclasses.is_dataclass(hint):
         if isinstance(value, hint):
             return value
@@ -373,6 +412,8 @@ def to_dict(obj: Any) -> Any:
     """Plain data (dicts, lists, scalars) from a dataclass tree."""
     if dataclasses.is_dataclass(obj):
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, ExitPolicy):
+        return str(obj)
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

@@ -100,8 +100,7 @@ def run(args: argparse.Namespace) -> int:
     for prec in args.precisions:
         if prec not in ("fp32", "bf16", "int8"):
             raise UsageError(f"--precisions: {prec!r} is not one of fp32, bf16, int8")
-    for policy in args.policies:
-        parse_exit_policy(policy, source="--policies")
+    policies = tuple(parse_exit_policy(policy, source="--policies") for policy in args.policies)
     if args.frames < 1 or args.warmup < 0:
         raise UsageError(f"--frames {args.frames} must be >= 1 and --warmup {args.warmup} >= 0")
     net = load_net(args.weights, args.model)
@@ -118,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         threads=resolve_threads(args.threads),
         backends=args.backends,
         precisions=args.precisions,
-        policies=args.policies,
+        policies=policies,
         sweep=not args.no_sweep,
         opencv=() if args.no_opencv else ("KCF", "CSRT"),
         export_dir=args.export_dir,

@@ -141,7 +141,7 @@ def network_record(spec: TrackerSpec) -> dict:
     net = load_model(spec.weights, model=spec.model, trust_pickle=trust)
     trained = spec.weights is not None or BUNDLED_WEIGHTS.is_file()
     return {
-        "exit_policy": config.exit_policy,
+        "exit_policy": str(config.exit_policy),
         "model_config": to_dict(net.cfg),
         "weights_fingerprint": weights_fingerprint(net) if trained else None,
     }

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 import torch
 
-from bdtrack.config import TrackConfig
+from bdtrack.config import ExitPolicy, TrackConfig, parse_exit_policy
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.profile import exit_depths, macs_at_depth
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
@@ -268,6 +268,8 @@ class TimedEngine:
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
         self.times: list[float] = []
+        # The wrapped engine's policy, so that the tracker's config is checked against it.
+        self.exit_policy: ExitPolicy | None = getattr(engine, "exit_policy", None)
 
     def set_template(self, template: np.ndarray) -> None:
         self.engine.set_template(template)
@@ -409,7 +411,7 @@ class BenchConfig:
     threads: int = 0
     backends: tuple[str, ...] = ("torch", "onnxruntime", "openvino")
     precisions: tuple[str, ...] = ("fp32", "bf16")
-    policies: tuple[str, ...] = ("dynamic", "full")
+    policies: tuple[ExitPolicy | str, ...] = (ExitPolicy("dynamic"), ExitPolicy("full"))
     sweep: bool = True
     opencv: tuple[str, ...] = ("KCF", "CSRT")
     export_dir: str | None = None
@@ -419,7 +421,7 @@ class BenchConfig:
     bf16: str = "auto"
 
 
-def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
+def _engine(net: BDTrackNet, backend: str, precision: str, policy: ExitPolicy, threads: int, export_dir: str | None):
     if backend == "torch":
         return TorchEngine(net, "cpu", policy, precision)
     engine = build_export_engine(net, backend, precision, policy, export_dir, threads=threads)
@@ -442,14 +444,15 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     if net.cfg.depth not in macs:
         macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
 
-    plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in cfg.policies]
+    policies = [parse_exit_policy(pol, source="bench policies") for pol in cfg.policies]
+    plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in policies]
     if cfg.sweep and net.exit_gates is not None and "openvino" in cfg.backends:
         prec = "bf16" if bf16["openvino"] and "bf16" in cfg.precisions else "fp32"
-        plan += [("openvino", prec, f"fixed:{k}") for k in exit_depths(net) if k != net.cfg.depth]
+        plan += [("openvino", prec, ExitPolicy("fixed", k)) for k in exit_depths(net) if k != net.cfg.depth]
     rows: list[Row] = []
     for backend, precision, policy in plan:
         name = f"{backend} {precision} {policy}"
-        row = Row(name, backend, precision, policy)
+        row = Row(name, backend, precision, str(policy))
         if backend == "onnxruntime" and precision == "bf16":
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
             rows.append(row)
@@ -478,7 +481,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         if hasattr(engine, "stats"):
             st = engine.stats
             row.extra["requests_per_frame"] = st["requests"] / max(st["frames"], 1)
-            if policy == "dynamic":
+            if policy.kind == "dynamic":
                 row.extra["speculation_hit"] = st["hits"] / max(st["frames"], 1)
         peak_key = f"{'openvino' if backend != 'torch' else 'torch'}_{precision}"
         if row.net_ms and peak.get(peak_key):

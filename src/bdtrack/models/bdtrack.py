@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from bdtrack.config import ModelConfig, parse_exit_policy
+from bdtrack.config import DYNAMIC, ExitPolicy, ModelConfig, parse_exit_policy
 from bdtrack.models.exits import ExitGate, exit_update, rule_depths
 from bdtrack.models.head import CenterHead, decode_boxes
 from bdtrack.models.vit import ViTBackbone
@@ -84,7 +84,7 @@ class BDTrackNet(nn.Module):
         self,
         template: torch.Tensor,
         search: torch.Tensor,
-        policy: str = "dynamic",
+        policy: ExitPolicy | str = DYNAMIC,
         exec_blocks: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Runs the backbone under an exit policy.
@@ -92,7 +92,8 @@ class BDTrackNet(nn.Module):
         Args:
             template: Normalised template crops (B, 3, 128, 128).
             search: Normalised search crops (B, 3, 256, 256).
-            policy: An exit policy (:func:`bdtrack.config.parse_exit_policy`).
+            policy: An exit policy (:class:`~bdtrack.config.ExitPolicy`; text is parsed, which callers on the
+                per-frame path avoid by passing the parsed value).
             exec_blocks: Optional (B,) block counts that override the policy per sample (the blurred
                 pass of MBRV follows the clean pass's exits this way).
 
@@ -104,9 +105,7 @@ class BDTrackNet(nn.Module):
             ``head_maps``, the head's maps at each sample's exit (so the head need not run again).
         """
         cfg = self.cfg
-        kind, k = parse_exit_policy(policy)
-        if kind == "dynamic" and self.exit_gates is None:
-            kind = "full"
+        kind, k = parse_exit_policy(policy).on_network(self.exit_gates is not None)
         b = template.shape[0]
         device = template.device
         gated = list(self.gated_blocks)
@@ -163,7 +162,7 @@ class BDTrackNet(nn.Module):
         self,
         template: torch.Tensor,
         search: torch.Tensor,
-        policy: str = "dynamic",
+        policy: ExitPolicy | str = DYNAMIC,
         exec_blocks: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Full forward: backbone under ``policy``, head, decoded boxes.

@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from bdtrack.config import parse_exit_policy
+from bdtrack.config import DYNAMIC, ExitPolicy, parse_exit_policy
 from bdtrack.export import INSTALL_HINT, MissingDependencyError
 from bdtrack.tracking.engine import Engine, TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
@@ -57,15 +57,14 @@ class BackendChoice:
         return f"backend {self.backend}"
 
 
-def _torch_only(device: torch.device, precision: str, exit_policy: str) -> str | None:
+def _torch_only(device: torch.device, precision: str, exit_policy: ExitPolicy) -> str | None:
     """Why ``auto`` must stay with PyTorch before trying an export, or None."""
     if device.type != "cpu":
         return f"the network runs on {device}; the exported backends run on the CPU"
     if precision == "fp16":
         return "precision fp16 runs in PyTorch only"
-    kind, _ = parse_exit_policy(exit_policy)
-    if kind in ("patience", "confidence"):
-        return f"exit policy {exit_policy!r} runs the head at every depth, which only PyTorch offers"
+    if exit_policy.head_per_depth:
+        return f"exit policy {str(exit_policy)!r} runs the head at every depth, which only PyTorch offers"
     return None
 
 
@@ -74,7 +73,7 @@ def build_engine(
     backend: str = "auto",
     device: str | torch.device = "cpu",
     precision: str = "fp32",
-    exit_policy: str = "dynamic",
+    exit_policy: ExitPolicy | str = DYNAMIC,
     export_dir: str | Path | None = None,
     threads: int | None = None,
 ) -> tuple[Engine, BackendChoice]:
@@ -87,12 +86,13 @@ def build_engine(
             runs in ONNX Runtime only, so ``auto`` picks it there.
         device: Where PyTorch runs the network; the exported backends need the CPU.
         precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (ONNX Runtime).
-        exit_policy: The exit policy (:func:`bdtrack.config.parse_exit_policy`).
+        exit_policy: The exit policy (:class:`~bdtrack.config.ExitPolicy`, or its text).
         export_dir: Export folder of an exported backend (None: the cache).
         threads: Inference threads of an exported backend (None: its default).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+    exit_policy = parse_exit_policy(exit_policy)
     device = torch.device(device)
     if backend == "torch":
         return TorchEngine(net, device, exit_policy, precision), BackendChoice("torch", "torch", "asked for")
@@ -126,7 +126,7 @@ def build_engine(
 
 
 def _try_export(
-    net: Any, backend: str, precision: str, exit_policy: str, export_dir: str | Path | None, threads: int | None
+    net: Any, backend: str, precision: str, exit_policy: ExitPolicy, export_dir: str | Path | None, threads: int | None
 ) -> tuple[Engine | None, str]:
     """An engine of ``backend`` and why it was chosen, or None and why not."""
     started = time.time()

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from bdtrack.config import DYNAMIC, ExitPolicy, parse_exit_policy
 from bdtrack.models.preprocess import Normalize
 from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
@@ -40,6 +41,9 @@ class EngineOutput:
 
 
 class Engine(Protocol):
+    """Runs the network for a tracker. An engine that has an ``exit_policy`` attribute (an
+    :class:`~bdtrack.config.ExitPolicy`) owns the policy: the tracker's config must name the same one."""
+
     def set_template(self, template: np.ndarray) -> None: ...
 
     def run(self, search: np.ndarray) -> EngineOutput: ...
@@ -91,19 +95,23 @@ class TorchEngine:
     Args:
         net: The network (put in eval mode here).
         device: Where to run it.
-        exit_policy: An exit policy (:func:`bdtrack.config.parse_exit_policy`).
+        exit_policy: An exit policy (:class:`~bdtrack.config.ExitPolicy`, or its text).
         precision: ``fp32`` or ``bf16`` (autocast).
     """
 
     def __init__(
-        self, net: nn.Module, device: torch.device | str = "cpu", exit_policy: str = "dynamic", precision: str = "fp32"
+        self,
+        net: nn.Module,
+        device: torch.device | str = "cpu",
+        exit_policy: ExitPolicy | str = DYNAMIC,
+        precision: str = "fp32",
     ) -> None:
         if precision not in ("fp32", "bf16", "fp16"):
             raise ValueError(f"precision {precision!r} is not one of fp32, bf16, fp16")
         self.device = torch.device(device)
         self.net = net.to(self.device).eval()
         self.normalize = Normalize().to(self.device)
-        self.exit_policy = exit_policy
+        self.exit_policy = parse_exit_policy(exit_policy)
         self.precision = precision
         self._template: torch.Tensor | None = None
         if precision == "bf16" and self.device.type == "cpu" and not torch_cpu_bf16():

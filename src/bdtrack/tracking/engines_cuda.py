@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from bdtrack.config import to_dict
+from bdtrack.config import DYNAMIC, ExitPolicy, to_dict
 from bdtrack.export.graphs import BlockGraph, DepthGraph, HeadGraph, StemGraph, TemplateGraph
 from bdtrack.export.manifest import GraphSpec, Manifest, exit_rule, preprocessing
 from bdtrack.tracking.engine import DepthResult, Maps
@@ -245,7 +245,7 @@ def cuda_graph_engine(
     net: nn.Module,
     device: str | torch.device = "cuda",
     precision: str = "fp16",
-    exit_policy: str = "dynamic",
+    exit_policy: ExitPolicy | str = DYNAMIC,
     graphs: bool | None = None,
     speculate: bool = True,
 ) -> ExportedEngine:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from bdtrack.config import parse_exit_policy
+from bdtrack.config import DYNAMIC, ExitPolicy, parse_exit_policy
 from bdtrack.export.manifest import LAYOUT_VERSION, ExportError, Manifest, read_manifest, weights_sha256
 from bdtrack.models.exits import exit_update
 from bdtrack.tracking.engine import EngineOutput, GraphRuntime, Maps
@@ -49,27 +49,29 @@ class ExportedEngine:
     """
 
     def __init__(
-        self, runtime: GraphRuntime, manifest: Manifest, exit_policy: str = "dynamic", speculate: bool = True
+        self,
+        runtime: GraphRuntime,
+        manifest: Manifest,
+        exit_policy: ExitPolicy | str = DYNAMIC,
+        speculate: bool = True,
     ) -> None:
         self.runtime = runtime
         self.manifest = manifest
-        self.exit_policy = exit_policy
+        self.exit_policy = _graph_policy(exit_policy)
         self.speculate = speculate
         rule = manifest.exit_rule
         self._lambda = float(rule["lambda"])
         self._threshold = float(rule["threshold"])
         self._gated = set(manifest.gated_blocks)
         self._depth = manifest.depth
-        kind, k = _graph_policy(exit_policy)
-        if kind == "dynamic" and not self._gated:
-            kind = "full"
+        kind, k = self.exit_policy.on_network(bool(self._gated))
         if kind == "full":
             kind, k = "fixed", self._depth
         self._fixed = None if kind == "dynamic" else min(int(k), self._depth)
         if self._fixed is not None and f"depth_{self._fixed}" not in manifest.graphs:
             have = sorted(int(n.split("_")[1]) for n in manifest.graphs if n.startswith("depth_"))
             raise ExportError(
-                f"exit policy {exit_policy!r} needs a graph of depth {self._fixed}; the export "
+                f"exit policy {str(self.exit_policy)!r} needs a graph of depth {self._fixed}; the export "
                 f"{manifest.root} has depths {have} (fixed:k needs k >= n_enf={manifest.n_enf})"
             )
         search = manifest.preprocessing["search"]["size"]
@@ -170,15 +172,15 @@ class ExportedEngine:
         return maps, exit_at
 
 
-def _graph_policy(exit_policy: str) -> tuple[str, int | float | None]:
+def _graph_policy(exit_policy: ExitPolicy | str) -> ExitPolicy:
     """The parsed policy, refusing those that the exported graphs cannot run yet."""
-    kind, k = parse_exit_policy(exit_policy)
-    if kind in ("patience", "confidence"):
+    policy = parse_exit_policy(exit_policy)
+    if policy.head_per_depth:
         raise ExportError(
-            f"exit policy {exit_policy!r} runs the head at every depth to decide, which the exported graphs "
+            f"exit policy {str(policy)!r} runs the head at every depth to decide, which the exported graphs "
             "do not offer yet; use backend 'torch' for it, or dynamic, full or fixed:k here"
         )
-    return kind, k
+    return policy
 
 
 def _check_crop(image: np.ndarray, shape: tuple[int, int, int], what: str) -> np.ndarray:
@@ -256,7 +258,7 @@ def build_export_engine(
     net: Any | None,
     backend: str,
     precision: str = "fp32",
-    exit_policy: str = "dynamic",
+    exit_policy: ExitPolicy | str = DYNAMIC,
     export_dir: str | Path | None = None,
     threads: int | None = None,
     speculate: bool = True,
@@ -280,7 +282,7 @@ def build_export_engine(
         from bdtrack.tracking.engines_openvino import OpenVinoGraphs as runtime_cls
     else:
         raise ValueError(f"exported backend {backend!r} is not one of {', '.join(EXPORTED)}")
-    _graph_policy(exit_policy)
+    exit_policy = _graph_policy(exit_policy)
     runtime_cls.check(precision)
     if net is None:
         if export_dir is None:

@@ -65,7 +65,8 @@ class Tracker:
 
     Args:
         engine: What runs the network (see :mod:`bdtrack.tracking.engine`).
-        config: Crop, window and exit settings.
+        config: Crop, window and exit settings; its exit policy must be the engine's (when the engine
+            names one, as every engine of this package does).
         template_size: Template crop side of the network.
         search_size: Search crop side of the network.
 
@@ -79,6 +80,13 @@ class Tracker:
         # What runs the network and why (set by from_net; a tracker built on an engine names none).
         self.backend: BackendChoice | None = None
         self.config = config or TrackConfig()
+        # The engine runs the policy it was built with; a config naming another would misreport it.
+        owned = getattr(engine, "exit_policy", None)
+        if owned is not None and owned != self.config.exit_policy:
+            raise ValueError(
+                f"the engine runs exit policy {str(owned)!r} but the tracker's config says "
+                f"{str(self.config.exit_policy)!r}; build the engine with the config's policy (Tracker.from_net does)"
+            )
         self.template_size = template_size
         self.search_size = search_size
         self._box: np.ndarray | None = None

@@ -20,7 +20,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-from bdtrack.config import ModelConfig
+from bdtrack.config import DYNAMIC, FULL, ModelConfig
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.exits import oracle_targets, soft_depth
 from bdtrack.models.preprocess import ImageNormalize
@@ -82,7 +82,7 @@ class TrainingModel(nn.Module):
             if not deem_active:
                 out["exit_layer"] = torch.full_like(out["exit_layer"], self.net.cfg.depth)
         else:
-            out = self.net(template, search, policy="dynamic" if deem_active else "full")
+            out = self.net(template, search, policy=DYNAMIC if deem_active else FULL)
         if not deem_active:
             out["exit_scores"] = out["exit_scores"].detach()
         if template_blurred is None:
