@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bdtrack.cli.export import load_net
     from bdtrack.config import parse_exit_policy
-    from bdtrack.export.bench import BenchConfig, format_table, run_bench
+    from bdtrack.evaluation.speed import BenchConfig, format_table, run_bench
     from bdtrack.utils.io import atomic_write_text
     from bdtrack.utils.threads import resolve_threads
 
@@ -100,14 +100,13 @@ def run(args: argparse.Namespace) -> int:
     for prec in args.precisions:
         if prec not in ("fp32", "bf16", "int8"):
             raise UsageError(f"--precisions: {prec!r} is not one of fp32, bf16, int8")
-    for policy in args.policies:
-        parse_exit_policy(policy, source="--policies")
+    policies = tuple(parse_exit_policy(policy, source="--policies") for policy in args.policies)
     if args.frames < 1 or args.warmup < 0:
         raise UsageError(f"--frames {args.frames} must be >= 1 and --warmup {args.warmup} >= 0")
     net = load_net(args.weights, args.model)
     weights = args.weights or f"random weights of {args.model} (seed 0)"
     if args.spread_gates:
-        from bdtrack.export.bench import MovingTargetClip, spread_exit_gates
+        from bdtrack.evaluation.speed import MovingTargetClip, spread_exit_gates
 
         spread_exit_gates(net, MovingTargetClip(60, args.size))
         weights += ", exit gates spread (--spread-gates)"
@@ -118,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         threads=resolve_threads(args.threads),
         backends=args.backends,
         precisions=args.precisions,
-        policies=args.policies,
+        policies=policies,
         sweep=not args.no_sweep,
         opencv=() if args.no_opencv else ("KCF", "CSRT"),
         export_dir=args.export_dir,

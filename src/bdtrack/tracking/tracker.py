@@ -27,9 +27,10 @@ import torch
 
 from bdtrack.config import TrackConfig
 from bdtrack.models.head import hann_window
-from bdtrack.tracking.backend import EXPORTED, BackendChoice, build_engine
+from bdtrack.tracking.backend import BackendChoice, build_engine
 from bdtrack.tracking.crops import CropWindow, clip_box, crop_window, cxcywh_norm_to_image, warp_crop
 from bdtrack.tracking.engine import Engine, EngineOutput
+from bdtrack.tracking.engines_export import EXPORTED
 from bdtrack.tracking.frames import check_box, to_rgb
 
 log = logging.getLogger(__name__)
@@ -64,7 +65,8 @@ class Tracker:
 
     Args:
         engine: What runs the network (see :mod:`bdtrack.tracking.engine`).
-        config: Crop, window and exit settings.
+        config: Crop, window and exit settings; its exit policy must be the engine's (when the engine
+            names one, as every engine of this package does).
         template_size: Template crop side of the network.
         search_size: Search crop side of the network.
 
@@ -78,6 +80,13 @@ class Tracker:
         # What runs the network and why (set by from_net; a tracker built on an engine names none).
         self.backend: BackendChoice | None = None
         self.config = config or TrackConfig()
+        # The engine runs the policy it was built with; a config naming another would misreport it.
+        owned = getattr(engine, "exit_policy", None)
+        if owned is not None and owned != self.config.exit_policy:
+            raise ValueError(
+                f"the engine runs exit policy {str(owned)!r} but the tracker's config says "
+                f"{str(self.config.exit_policy)!r}; build the engine with the config's policy (Tracker.from_net does)"
+            )
         self.template_size = template_size
         self.search_size = search_size
         self._box: np.ndarray | None = None

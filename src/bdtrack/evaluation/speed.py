@@ -1,4 +1,6 @@
-"""The speed benchmark behind ``bdtrack bench``: every backend × precision × exit policy on one clip.
+"""Tracker speed: the benchmark behind ``bdtrack bench`` (every backend × precision × exit policy on one
+clip) and the ``track()`` step time of ``bdtrack profile`` (:func:`track_step_ms`; the network's own cost
+by depth is :mod:`bdtrack.models.profile`).
 
 For each configuration a :class:`~bdtrack.tracking.Tracker` runs a synthetic clip (a textured target
 moving over a textured background, 1280×720 by default); per frame we time ``track()`` end to end and,
@@ -32,9 +34,11 @@ import cv2
 import numpy as np
 import torch
 
-from bdtrack.config import TrackConfig
+from bdtrack.config import ExitPolicy, TrackConfig, parse_exit_policy
 from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.models.profile import exit_depths, macs_at_depth
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
+from bdtrack.tracking.engines_export import build_export_engine
 from bdtrack.tracking.tracker import Tracker
 from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
@@ -127,6 +131,23 @@ def spread_exit_gates(net: BDTrackNet, clip: MovingTargetClip, centre: float = -
             gate.fc.weight.mul_(scale)
             gate.fc.bias.copy_(gate.fc.bias * scale - m * scale + centre)
     return net.eval()
+
+
+# ---------------------------------------------------------------------- one track() step
+def track_step_ms(net: BDTrackNet, runs: int = 30, warmup: int = 5, policy: str = "full") -> float:
+    """Median ms of one ``Tracker.track()`` step on a 1280×720 frame (crop, network, window, map-back)."""
+    device = next(net.parameters()).device
+    tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), device=str(device))
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+    tracker.initialize(frame, (600, 320, 60, 50))
+    times = []
+    for i in range(warmup + runs):
+        t0 = time.perf_counter()
+        tracker.track(frame)
+        if i >= warmup:
+            times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
 
 
 # ---------------------------------------------------------------------- the machine
@@ -247,6 +268,8 @@ class TimedEngine:
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
         self.times: list[float] = []
+        # The wrapped engine's policy, so that the tracker's config is checked against it.
+        self.exit_policy: ExitPolicy | None = getattr(engine, "exit_policy", None)
 
     def set_template(self, template: np.ndarray) -> None:
         self.engine.set_template(template)
@@ -388,7 +411,7 @@ class BenchConfig:
     threads: int = 0
     backends: tuple[str, ...] = ("torch", "onnxruntime", "openvino")
     precisions: tuple[str, ...] = ("fp32", "bf16")
-    policies: tuple[str, ...] = ("dynamic", "full")
+    policies: tuple[ExitPolicy | str, ...] = (ExitPolicy("dynamic"), ExitPolicy("full"))
     sweep: bool = True
     opencv: tuple[str, ...] = ("KCF", "CSRT")
     export_dir: str | None = None
@@ -398,11 +421,9 @@ class BenchConfig:
     bf16: str = "auto"
 
 
-def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads: int, export_dir: str | None):
+def _engine(net: BDTrackNet, backend: str, precision: str, policy: ExitPolicy, threads: int, export_dir: str | None):
     if backend == "torch":
         return TorchEngine(net, "cpu", policy, precision)
-    from bdtrack.tracking.engines_export import build_export_engine
-
     engine = build_export_engine(net, backend, precision, policy, export_dir, threads=threads)
     engine.prepare()  # no compile inside the timed frames
     return engine
@@ -410,8 +431,6 @@ def _engine(net: BDTrackNet, backend: str, precision: str, policy: str, threads:
 
 def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Times every configuration on one clip and returns plain data (see :func:`format_table`)."""
-    from bdtrack.models.profile import exit_depths, macs_at_depth
-
     threads = cfg.threads or os.cpu_count() or 1
     torch.set_num_threads(threads)
     net = net.eval()
@@ -425,14 +444,15 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     if net.cfg.depth not in macs:
         macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
 
-    plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in cfg.policies]
+    policies = [parse_exit_policy(pol, source="bench policies") for pol in cfg.policies]
+    plan = [(b, p, pol) for b in cfg.backends for p in cfg.precisions for pol in policies]
     if cfg.sweep and net.exit_gates is not None and "openvino" in cfg.backends:
         prec = "bf16" if bf16["openvino"] and "bf16" in cfg.precisions else "fp32"
-        plan += [("openvino", prec, f"fixed:{k}") for k in exit_depths(net) if k != net.cfg.depth]
+        plan += [("openvino", prec, ExitPolicy("fixed", k)) for k in exit_depths(net) if k != net.cfg.depth]
     rows: list[Row] = []
     for backend, precision, policy in plan:
         name = f"{backend} {precision} {policy}"
-        row = Row(name, backend, precision, policy)
+        row = Row(name, backend, precision, str(policy))
         if backend == "onnxruntime" and precision == "bf16":
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
             rows.append(row)
@@ -461,7 +481,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         if hasattr(engine, "stats"):
             st = engine.stats
             row.extra["requests_per_frame"] = st["requests"] / max(st["frames"], 1)
-            if policy == "dynamic":
+            if policy.kind == "dynamic":
                 row.extra["speculation_hit"] = st["hits"] / max(st["frames"], 1)
         peak_key = f"{'openvino' if backend != 'torch' else 'torch'}_{precision}"
         if row.net_ms and peak.get(peak_key):
