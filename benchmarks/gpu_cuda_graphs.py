@@ -3,7 +3,7 @@
 The network's pieces (stem, blocks, head and one graph per exit depth k = n_enf .. L) are captured as CUDA
 graphs at batch 1 under fp16 or bf16 autocast (:mod:`bdtrack.tracking.engines_cuda`); the exit rule runs on
 the host between replays, as for every backend. Each row tracks the same synthetic clip
-(:class:`bdtrack.export.bench.MovingTargetClip`, 1280×720 by default) through :class:`bdtrack.tracking.Tracker`:
+(:class:`bdtrack.evaluation.speed.MovingTargetClip`, 1280×720 by default) through :class:`bdtrack.tracking.Tracker`:
 the search crop and the map-back on the CPU, the network on the device. Rows:
 
 * ``eager fp32 POLICY``: the PyTorch tracker as it is (``TorchEngine``), the reference of the last column;

@@ -8,7 +8,7 @@ columns lets each tracker follow its own path (what a user sees).
 
 Usage: ``python benchmarks/parity.py [--frames 120] [--model bdtrack_deit_tiny] [--spread-gates]``.
 Random weights; ``--spread-gates`` rescales the exit gates so that exits vary (see
-``bdtrack.export.bench.spread_exit_gates``).
+``bdtrack.evaluation.speed.spread_exit_gates``).
 """
 
 from __future__ import annotations
