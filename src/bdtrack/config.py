@@ -216,6 +216,10 @@ class TrackConfig:
         penalty_k: k of the size/aspect change penalty (``penalty`` only).
         window_influence: Weight of the Hann window in the mix (``penalty`` only; ``hann_window`` off: 0).
         size_lr: Base rate of the size update (``penalty`` only).
+        aspect_lr: None (width and height both move at the size rate, as the SiamRPN family) or the base
+            rate of the aspect ratio's update, apart from the scale's (``penalty`` only): the scale
+            sqrt(w·h) moves toward the head's at ``size_lr · penalty · score`` and the ratio w/h at
+            ``aspect_lr · penalty · score``; 0 keeps the init box's aspect (SiamFC's rule) [departure].
         lost_threshold: The target is ``lost`` while the mean score of the last ``state_window`` frames is
             below this; ``update()`` reports ``ok=False`` then. :func:`bdtrack.evaluation.calibration.
             calibrate_states` picks the best lost-state classifier on validation frames (0.6, window 8 for
@@ -248,6 +252,7 @@ class TrackConfig:
     penalty_k: float = 0.06
     window_influence: float = 0.4
     size_lr: float = 0.7
+    aspect_lr: float | None = None
     lost_threshold: float = 0.4
     uncertain_threshold: float = 0.6
     state_window: int = 8
@@ -272,6 +277,8 @@ class TrackConfig:
         for key in ("window_influence", "size_lr"):
             if not 0 <= getattr(self, key) <= 1:
                 raise ConfigError(f"track.{key}={getattr(self, key)} must lie in [0, 1]")
+        if self.aspect_lr is not None and not 0 <= self.aspect_lr <= 1:
+            raise ConfigError(f"track.aspect_lr={self.aspect_lr} must lie in [0, 1] (or be null: the size rate)")
         if not 0 <= self.lost_threshold <= self.uncertain_threshold <= 1:
             raise ConfigError(
                 f"track.lost_threshold={self.lost_threshold} and uncertain_threshold={self.uncertain_threshold} "

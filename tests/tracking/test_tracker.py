@@ -6,7 +6,7 @@ import pytest
 import torch
 from tests.conftest import tiny_model_config
 
-from bdtrack.config import TrackConfig
+from bdtrack.config import ConfigError, TrackConfig
 from bdtrack.models import build_model
 from bdtrack.tracking import InvalidBoxError, InvalidFrameError, Tracker
 
@@ -194,3 +194,24 @@ def test_head_policies_track_with_torch_and_are_refused_by_exported_backends(tin
         with pytest.raises(ExportError, match=r"'patience:2' runs the head at every depth"):
             Tracker.from_net(net, TrackConfig(exit_policy="patience:2"), backend=backend, export_dir=tmp_path / "x")
     assert not (tmp_path / "x").exists()  # refused before exporting
+
+
+def test_aspect_lr_zero_keeps_the_init_aspect_and_moves_the_scale():
+    """The head asks for a 1.25 aspect; with aspect_lr 0 the box keeps the init box's 2:1 and only its scale
+    sqrt(w·h) moves, at size_lr · score (no penalty: k 0, no window). By hand: search side ceil(4·sqrt(200))
+    = 57, head size (0.25, 0.2)·57 = (14.25, 11.4), score sigmoid(2)."""
+    net = _net_that_answers(offset=(0.5, 0.5), size=(0.25, 0.2))
+    lr = 1 / (1 + math.exp(-2.0))
+    want_scale = math.sqrt(200.0) * (1 - lr) + math.sqrt(14.25 * 11.4) * lr
+    common = dict(penalty_k=0.0, window_influence=0.0, size_lr=1.0, redetect=False)
+    kept = Tracker.from_net(net, TrackConfig(aspect_lr=0.0, **common), backend="torch")
+    kept.initialize(_frame(), (40, 30, 20, 10))
+    _, _, w, h = kept.track(_frame()).box
+    assert w / h == pytest.approx(2.0, rel=1e-9)
+    assert math.sqrt(w * h) == pytest.approx(want_scale, rel=1e-6)
+    free = Tracker.from_net(net, TrackConfig(**common), backend="torch")  # aspect_lr None: w and h at one rate
+    free.initialize(_frame(), (40, 30, 20, 10))
+    _, _, w, h = free.track(_frame()).box
+    assert (w, h) == pytest.approx((20 * (1 - lr) + 14.25 * lr, 10 * (1 - lr) + 11.4 * lr), rel=1e-6)
+    with pytest.raises(ConfigError, match=r"track\.aspect_lr=1\.5"):
+        TrackConfig(aspect_lr=1.5)

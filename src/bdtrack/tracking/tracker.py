@@ -353,8 +353,14 @@ class Tracker:
         lr = cfg.size_lr * float(penalty[iy, ix]) * cell
         box = self._cell_box(out, win, iy, ix)
         cx, cy = box[0] + 0.5 * box[2], box[1] + 0.5 * box[3]
-        bw = float(prev[2]) * (1.0 - lr) + box[2] * lr
-        bh = float(prev[3]) * (1.0 - lr) + box[3] * lr
+        if cfg.aspect_lr is None:
+            bw = float(prev[2]) * (1.0 - lr) + box[2] * lr
+            bh = float(prev[3]) * (1.0 - lr) + box[3] * lr
+        else:
+            alr = cfg.aspect_lr * float(penalty[iy, ix]) * cell
+            scale = math.sqrt(float(prev[2]) * float(prev[3])) * (1.0 - lr) + math.sqrt(box[2] * box[3]) * lr
+            aspect = float(prev[2]) / float(prev[3]) * (1.0 - alr) + box[2] / box[3] * alr
+            bw, bh = scale * math.sqrt(aspect), scale / math.sqrt(aspect)
         return np.array([cx - 0.5 * bw, cy - 0.5 * bh, bw, bh]), cell
 
     def _decode(self, out: EngineOutput, win, hw: tuple[int, int]) -> tuple[np.ndarray, float]:
