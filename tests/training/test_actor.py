@@ -185,3 +185,34 @@ def test_losses_stay_finite_with_bf16_outputs() -> None:
     assert out["score_map"].dtype == torch.bfloat16
     loss, stats = actor.compute_losses(batch, out)
     assert torch.isfinite(loss) and stats["loss_cls"].item() > 100
+
+
+def test_pairs_without_a_size_target_give_the_size_head_no_gradient() -> None:
+    mcfg = tiny_model()
+    net = build_model(mcfg)
+    actor = BDTrackActor(TrainConfig(mbrv=False), mcfg)
+    size_bias = net.box_head.conv5_size.bias
+
+    def size_grad(flags: list[float]):
+        batch = make_batch(4)
+        batch["size_supervised"] = torch.tensor(flags)
+        out = actor.forward(TrainingModel(net), actor.prepare(batch, torch.device("cpu")))
+        loss, stats = actor.compute_losses(batch, out)
+        (grad,) = torch.autograd.grad(loss, [size_bias])
+        return grad, stats, batch, out
+
+    grad, stats, batch, out = size_grad([0.0, 0.0, 0.0, 0.0])
+    assert float(grad.abs().max()) == 0.0
+    # The centre still counts: the IoU is that of the true size at the predicted centre.
+    pred = out["pred_boxes"].detach()
+    gt = batch["search_box"]
+    cx, cy = pred[:, 0], pred[:, 1]
+    x1 = torch.maximum(cx - gt[:, 2] / 2, gt[:, 0])
+    y1 = torch.maximum(cy - gt[:, 3] / 2, gt[:, 1])
+    x2 = torch.minimum(cx + gt[:, 2] / 2, gt[:, 0] + gt[:, 2])
+    y2 = torch.minimum(cy + gt[:, 3] / 2, gt[:, 1] + gt[:, 3])
+    inter = (x2 - x1).clamp_min(0) * (y2 - y1).clamp_min(0)
+    area = gt[:, 2] * gt[:, 3]
+    assert float(stats["iou"]) == pytest.approx(float((inter / (2 * area - inter)).mean()), abs=1e-5)
+    grad, _, _, _ = size_grad([1.0, 0.0, 0.0, 0.0])
+    assert float(grad.abs().max()) > 0.0

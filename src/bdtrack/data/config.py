@@ -17,12 +17,18 @@ class DatasetEntry:
         root: Dataset root; empty = ``$BDTRACK_DATA/<default folder>``.
         split: Adapter-specific split (``vottrain`` for GOT-10k, ``train`` for LaSOT, ...).
         weight: Sampling ratio of this dataset in the mixture.
+        size_loss: False when the boxes' size is not a target: the random part boxes of still photographs
+            (``bdtrack data stills``), whose aspect and extent nothing in the image shows. The box losses
+            of such a pair see its centre only (the predicted size replaced by the true one), so the size
+            head learns from the other datasets; the score map and the offsets still learn from it
+            [departure; default true, as the paper].
     """
 
     name: str
     root: str = ""
     split: str = ""
     weight: float = 1.0
+    size_loss: bool = True
 
 
 @dataclass(frozen=True)

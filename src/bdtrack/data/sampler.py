@@ -93,6 +93,11 @@ def load_sources(cfg: DataConfig, roots: dict[str, str] | None = None) -> tuple[
     return sources, w / w.sum()
 
 
+def size_loss_flags(cfg: DataConfig) -> list[bool]:
+    """``size_loss`` of the mixture's datasets, in the order of :func:`load_sources` (zero weights skipped)."""
+    return [entry.size_loss for entry in cfg.datasets if entry.weight != 0]
+
+
 class PairDataset(Dataset):
     """``samples_per_epoch`` training pairs per epoch; item ``(epoch, index)`` or ``index`` (this epoch).
 
@@ -101,16 +106,28 @@ class PairDataset(Dataset):
         sources: The mixture's datasets.
         weights: Their sampling probabilities (normalised here).
         epoch: The epoch plain integer indices refer to.
+        size_loss: Per source, whether its boxes' size is a target (``DatasetEntry.size_loss``); when any
+            is False, every pair carries ``size_supervised`` (1.0 or 0.0) for the actor. None: all are.
     """
 
-    def __init__(self, cfg: DataConfig, sources: list[PairSource], weights: np.ndarray, epoch: int = 0) -> None:
+    def __init__(
+        self,
+        cfg: DataConfig,
+        sources: list[PairSource],
+        weights: np.ndarray,
+        epoch: int = 0,
+        size_loss: list[bool] | None = None,
+    ) -> None:
         if len(sources) != len(weights) or not sources:
             raise ValueError(f"{len(sources)} sources but {len(weights)} weights")
+        if size_loss is not None and len(size_loss) != len(sources):
+            raise ValueError(f"{len(sources)} sources but {len(size_loss)} size_loss flags")
         w = np.asarray(weights, dtype=np.float64)
         self.cfg = cfg
         self.sources = sources
         self.weights = w / w.sum()
         self.epoch = epoch
+        self.size_loss = None if size_loss is None or all(size_loss) else list(size_loss)
 
     def __len__(self) -> int:
         return self.cfg.samples_per_epoch
@@ -144,6 +161,8 @@ class PairDataset(Dataset):
             search = template if s == t else read_frame(src.frame_path(i, s), src.sequence_name(i))
             try:
                 pair = process_pair(template, src.box(i, t), search, src.box(i, s), cfg, rng)
+                if self.size_loss is not None:
+                    pair["size_supervised"] = np.array(1.0 if self.size_loss[d] else 0.0, dtype=np.float32)
                 return pair, (src.name, src.sequence_name(i), t, s)
             except RejectedPair as err:
                 reasons.append(f"{src.name}/{src.sequence_name(i)} frames {t},{s}: {err}")
@@ -235,7 +254,7 @@ def build_loader(
             not depend on it.
     """
     srcs, weights = sources if sources is not None else load_sources(cfg, roots)
-    dataset = PairDataset(cfg, srcs, weights, epoch)
+    dataset = PairDataset(cfg, srcs, weights, epoch, size_loss=size_loss_flags(cfg) if sources is None else None)
     sampler = EpochSampler(cfg.samples_per_epoch, rank, world_size, epoch, start=skip_batches * batch_size)
     workers = cfg.num_workers if num_workers is None else num_workers
     if workers > 0:

@@ -192,9 +192,11 @@ class BDTrackActor:
         )
 
     def _task_losses(
-        self, outputs: dict[str, torch.Tensor], gt: torch.Tensor
+        self, outputs: dict[str, torch.Tensor], gt: torch.Tensor, size_known: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(focal, GIoU, L1, IoU per sample) of one head's outputs against the GT boxes."""
+        """(focal, GIoU, L1, IoU per sample) of one head's outputs against the GT boxes. Where
+        ``size_known`` is 0 (``DatasetEntry.size_loss`` false) the predicted size is replaced by the true
+        one first: that sample's box losses and IoU see its centre only, and the size head no gradient."""
         cfg = self.cfg
         # Re-clamped in fp32: under bf16 autocast the head's clamp at 1 − 1e-4 rounds to 1, and log(1 − p)
         # of the focal loss would be −inf.
@@ -202,7 +204,11 @@ class BDTrackActor:
         heat = gaussian_heatmap(gt, score_map.shape[-1], cfg.heatmap_min_overlap)
         num_pos = self.reduce_sum(heat.eq(1).sum().float())
         l_cls = focal_loss(score_map, heat, cfg.focal_alpha, cfg.focal_beta, num_pos, self.world_size)
-        pred_xyxy = box_cxcywh_to_xyxy(outputs["pred_boxes"].float())
+        pred = outputs["pred_boxes"].float()
+        if size_known is not None:
+            keep = size_known.to(pred.device).bool()[:, None]
+            pred = torch.cat([pred[:, :2], torch.where(keep, pred[:, 2:], gt[:, 2:])], dim=1)
+        pred_xyxy = box_cxcywh_to_xyxy(pred)
         gt_xyxy = box_xywh_to_xyxy(gt).clamp(0.0, 1.0)
         l_giou, iou = giou_loss(pred_xyxy, gt_xyxy)
         return l_cls, l_giou, l1_loss(pred_xyxy, gt_xyxy), iou
@@ -217,17 +223,18 @@ class BDTrackActor:
         cfg = self.cfg
         device = outputs["exit_layer"].device
         gt = batch["search_box"].to(device, torch.float32)
+        size_known = batch.get("size_supervised")
         stats: dict[str, torch.Tensor] = {}
         if "depth_outputs" in outputs:
             weights = {k: cfg.deep_supervision[k] for k in cfg.supervised_depths}
             total = sum(weights.values())
-            per_depth = {k: self._task_losses(outputs["depth_outputs"][k], gt) for k in weights}
+            per_depth = {k: self._task_losses(outputs["depth_outputs"][k], gt, size_known) for k in weights}
             l_cls, l_giou, l_l1 = (sum(weights[k] * per_depth[k][i] for k in weights) / total for i in range(3))
             ious = {k: v[3] for k, v in per_depth.items()}
             iou = ious[max(ious)]
             stats.update({f"iou_at_{k}": v.mean() for k, v in ious.items()})
         else:
-            l_cls, l_giou, l_l1, iou = self._task_losses(outputs, gt)
+            l_cls, l_giou, l_l1, iou = self._task_losses(outputs, gt, size_known)
             ious = {}
         zero = l_cls.new_zeros(())
         if "template_tokens_blurred_at" in outputs:
