@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 from typing import ClassVar
@@ -305,10 +306,16 @@ def test_backend_and_precision_pass_through_to_from_weights():
     from bdtrack.cli.options import UsageError
 
     spec = tracker_spec(args, 1)
-    assert dict(spec.options) == {"backend": "torch", "precision": "fp32", "threads": 1}
+    fields = (spec.backend, spec.precision, spec.export_dir, spec.threads, spec.trust_pickle)
+    assert fields == ("torch", "fp32", None, 1, False)
     assert spec.track_overrides == ("exit_policy=full", "search_factor=4.5")
-    with pytest.raises(ValueError, match="has no parameter\\(s\\) nonsense"):
-        build_tracker(TrackerSpec(options=(("nonsense", 1),)))
+    tracker = build_tracker(dataclasses.replace(spec, device="cpu", precision="bf16"))
+    assert (tracker.backend.backend, tracker.backend.requested, tracker.engine.precision) == ("torch", "torch", "bf16")
+    assert str(tracker.config.exit_policy) == "full" and tracker.config.search_factor == 4.5
+    with pytest.raises(ValueError, match="backend 'tensorrt' is not one of auto, torch, onnxruntime, openvino"):
+        build_tracker(TrackerSpec(backend="tensorrt"))
+    with pytest.raises(ValueError, match="precision 'int4' is not one of fp32, bf16, fp16"):
+        build_tracker(TrackerSpec(backend="torch", device="cpu", precision="int4"))
     with pytest.raises(UsageError, match="--weights w given, but --tracker opencv:kcf has no network"):
         tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]), 1)
 

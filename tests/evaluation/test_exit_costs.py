@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,6 +79,30 @@ def test_run_record_policy_config_and_disagreeing_shards(tmp_path):
         rf.read_run_record(tmp_path / "b")
     _record(tmp_path / "c", "exit_policy=full", kind="opencv")
     assert rf.read_run_record(tmp_path / "c") is None and rf.read_run_record(tmp_path / "nothing") is None
+
+
+def test_run_records_with_options_pairs_and_with_typed_fields_are_read_as_one_run(tmp_path):
+    """A folder resumed after TrackerSpec's ``options`` pairs became fields holds both layouts of record."""
+    cfg = tiny_model_config()
+    network = {"exit_policy": "patience:2", "model_config": to_dict(cfg), "weights_fingerprint": "abc"}
+    old_spec = {
+        "kind": "bdtrack",
+        "name": "",
+        "weights": "w.safetensors",
+        "track_overrides": ["exit_policy=patience:2"],
+        "device": "auto",
+        "model": "bdtrack_deit_tiny",
+        "options": [["precision", "fp32"], ["backend", "openvino"], ["threads", 1]],
+    }
+    new_spec = to_dict(
+        TrackerSpec(weights="w.safetensors", track_overrides=("exit_policy=patience:2",), backend="openvino", threads=1)
+    )
+    assert "options" not in new_spec and (new_spec["backend"], new_spec["threads"]) == ("openvino", 1)
+    (tmp_path / "eval_run_shard1of2.json").write_text(json.dumps({"tracker_spec": old_spec, **network}))
+    (tmp_path / "eval_run_shard2of2.json").write_text(json.dumps({"tracker_spec": new_spec, **network}))
+    run = rf.read_run_record(tmp_path)
+    assert (run.exit_policy, run.weights, run.network, run.model_config) == ("patience:2", "w.safetensors", "abc", cfg)
+    assert [Path(f).name for f in run.files] == ["eval_run_shard1of2.json", "eval_run_shard2of2.json"]
 
 
 def test_network_record_names_policy_config_and_weights(tmp_path):

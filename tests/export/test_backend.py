@@ -1,5 +1,6 @@
 """``backend="auto"``: OpenVINO when it is installed and the network exports, else PyTorch, with the reason."""
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -156,9 +157,9 @@ def test_eval_resolves_auto_once_for_its_workers(net, cache, tmp_path):
     from bdtrack.models.checkpoint import save_model
 
     weights = save_model(net, tmp_path / "w.safetensors")
-    spec = TrackerSpec("bdtrack", "", str(weights), (), "cpu", options=(("backend", "auto"), ("threads", 1)))
+    spec = TrackerSpec("bdtrack", "", str(weights), (), "cpu", backend="auto", threads=1)
     resolved, line = resolve_backend(spec)
-    assert dict(resolved.options) == {"backend": "openvino", "threads": 1}
+    assert resolved == dataclasses.replace(spec, backend="openvino")
     assert line.startswith("backend openvino (auto: OpenVINO is installed")
     assert resolve_backend(resolved) == (resolved, "backend openvino")
     assert resolve_backend(TrackerSpec("opencv", "kcf")) == (TrackerSpec("opencv", "kcf"), None)

@@ -99,14 +99,20 @@ def tracker_spec(args: argparse.Namespace, threads: int):
     kind, name = parse_tracker(args.tracker)
     if kind in ("opencv", "correlation"):
         return TrackerSpec(kind, name)
-    options: list[tuple[str, object]] = [("precision", args.precision), ("backend", args.backend)]
-    if args.export_dir:
-        options.append(("export_dir", args.export_dir))
-    options.append(("threads", threads))  # ONNX Runtime's and OpenVINO's; PyTorch's are set per worker process
-    if args.trust_pickle:
-        options.append(("trust_pickle", True))
     overrides = (f"exit_policy={args.exit_policy}", *args.override)
-    return TrackerSpec("bdtrack", "", args.weights, tuple(overrides), args.device, args.model, tuple(options))
+    return TrackerSpec(
+        "bdtrack",
+        "",
+        args.weights,
+        tuple(overrides),
+        args.device,
+        args.model,
+        backend=args.backend,
+        precision=args.precision,
+        export_dir=args.export_dir or None,
+        threads=threads,  # ONNX Runtime's and OpenVINO's; PyTorch's are set per worker process
+        trust_pickle=args.trust_pickle,
+    )
 
 
 def resolve_backend(spec: TrackerSpec) -> tuple[TrackerSpec, str | None]:
@@ -118,16 +124,14 @@ def resolve_backend(spec: TrackerSpec) -> tuple[TrackerSpec, str | None]:
 
     from bdtrack.evaluation.runner import build_tracker
 
-    options = dict(spec.options)
     if spec.kind != "bdtrack":
         return spec, None
-    if options.get("backend") == "torch":
+    if spec.backend == "torch":
         return spec, "backend torch"
     choice = build_tracker(spec).backend
     if choice.requested != "auto":
         return spec, choice.describe()
-    options["backend"] = choice.backend
-    return dataclasses.replace(spec, options=tuple(options.items())), choice.describe()
+    return dataclasses.replace(spec, backend=choice.backend), choice.describe()
 
 
 @contextlib.contextmanager

@@ -12,7 +12,6 @@ was running in the dead process: the pool is restarted and the other sequences g
 from __future__ import annotations
 
 import contextlib
-import inspect
 import logging
 import math
 import multiprocessing as mp
@@ -49,8 +48,18 @@ class TrackerSpec:
         track_overrides: ``key=value`` overrides of :class:`~bdtrack.config.TrackConfig`.
         device: ``auto``, ``cpu``, ``cuda:N``.
         model: Model preset used when the checkpoint carries no config.
-        options: Further keyword arguments of ``Tracker.from_weights`` (``precision``, ``backend``, ...);
-            only those it accepts may be given.
+        backend: What runs the network: ``auto``, ``torch``, ``onnxruntime`` or ``openvino``
+            (:mod:`bdtrack.tracking.backend`).
+        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (ONNX Runtime).
+        export_dir: Where an exported backend keeps its files (None: the cache).
+        threads: An exported backend's inference threads (None: its default); PyTorch's are set per process.
+        trust_pickle: Allow unpickling OSTrack/AVTrack checkpoints.
+
+    The fields from ``backend`` on are keyword arguments of ``Tracker.from_weights``, passed by name by
+    :func:`build_tracker`; the tracker checks their values. ``eval_run.json`` holds the spec as
+    :func:`~bdtrack.config.to_dict` writes it; records written before these fields existed hold them as
+    ``options``, a list of ``[name, value]`` pairs, and are read alike:
+    :func:`~bdtrack.evaluation.results.read_run_record` reads only ``kind``, ``weights`` and ``track_overrides``.
     """
 
     kind: str = "bdtrack"
@@ -59,7 +68,11 @@ class TrackerSpec:
     track_overrides: tuple[str, ...] = ()
     device: str = "auto"
     model: str = "bdtrack_deit_tiny"
-    options: tuple[tuple[str, object], ...] = ()
+    backend: str = "auto"
+    precision: str = "fp32"
+    export_dir: str | None = None
+    threads: int | None = None
+    trust_pickle: bool = False
 
     @property
     def label(self) -> str:
@@ -86,13 +99,6 @@ def parse_tracker(text: str) -> tuple[str, str]:
     )
 
 
-def from_weights_options() -> set[str]:
-    """Keyword parameters of ``Tracker.from_weights`` in this build (e.g. ``precision``, ``backend``)."""
-    from bdtrack.tracking import Tracker
-
-    return set(inspect.signature(Tracker.from_weights).parameters) - {"cls", "weights", "config"}
-
-
 def build_tracker(spec: TrackerSpec):
     """A fresh tracker with ``initialize(frame, box)`` and ``track(frame) -> TrackResult``."""
     if spec.kind == "opencv":
@@ -109,11 +115,17 @@ def build_tracker(spec: TrackerSpec):
     from bdtrack.tracking import Tracker
 
     config = apply_overrides(TrackConfig, TrackConfig(), list(spec.track_overrides))
-    options = dict(spec.options)
-    unknown = set(options) - from_weights_options()
-    if unknown:
-        raise ValueError(f"Tracker.from_weights of this build has no parameter(s) {', '.join(sorted(unknown))}")
-    return Tracker.from_weights(spec.weights, config, model=spec.model, device=spec.device, **options)
+    return Tracker.from_weights(
+        spec.weights,
+        config,
+        model=spec.model,
+        device=spec.device,
+        precision=spec.precision,
+        trust_pickle=spec.trust_pickle,
+        backend=spec.backend,
+        export_dir=spec.export_dir,
+        threads=spec.threads,
+    )
 
 
 def weights_fingerprint(net) -> str:
@@ -137,8 +149,7 @@ def network_record(spec: TrackerSpec) -> dict:
     if spec.kind != "bdtrack":
         raise ValueError(f"tracker kind {spec.kind!r} has no BDTrack network to record")
     config = apply_overrides(TrackConfig, TrackConfig(), list(spec.track_overrides))
-    trust = bool(dict(spec.options).get("trust_pickle", False))
-    net = load_model(spec.weights, model=spec.model, trust_pickle=trust)
+    net = load_model(spec.weights, model=spec.model, trust_pickle=spec.trust_pickle)
     trained = spec.weights is not None or BUNDLED_WEIGHTS.is_file()
     return {
         "exit_policy": str(config.exit_policy),
