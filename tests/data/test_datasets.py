@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from bdtrack.cli import data_check
 from bdtrack.data.datasets import TRAIN_DATASETS, coco, folder, got10k, lasot, trackingnet, train_spec
 from bdtrack.data.datasets.common import SPLITS_DIR, FramePattern
 from bdtrack.data.datasets.source import SequenceSource, source_from_spec
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, all_datasets, resolve_root
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, all_datasets, get_dataset, resolve_root
 from bdtrack.evaluation.benchmarks import BENCHMARKS
 
 # ---------------------------------------------------------------------------------------------- splits
@@ -43,6 +44,17 @@ def test_shipped_splits_have_their_published_sizes() -> None:
 def test_registry_holds_the_adapters() -> None:
     assert set(TRAIN_DATASETS) == {"got10k", "lasot", "trackingnet", "coco", "folder"}
     assert {"got10k", "lasot", "trackingnet", "coco"} <= set(all_datasets())
+
+
+def test_an_adapter_that_fails_to_import_is_not_hidden(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A broken benchmark package raises its ImportError, not "unknown dataset" with the name missing."""
+    monkeypatch.setitem(sys.modules, "bdtrack.evaluation.benchmarks", None)  # what a failed import leaves
+    with pytest.raises(ImportError, match=r"bdtrack\.evaluation\.benchmarks"):
+        get_dataset("uav123")
+    with pytest.raises(ImportError, match=r"bdtrack\.evaluation\.benchmarks"):
+        train_spec("uav123")
+    with pytest.raises(ImportError, match=r"bdtrack\.evaluation\.benchmarks"):
+        all_datasets()
 
 
 # ---------------------------------------------------------------------------------------------- GOT-10k

@@ -93,22 +93,23 @@ class DatasetSpec:
     cache_root: bool = False
 
 
+def catalogues() -> tuple[dict[str, DatasetSpec], dict[str, DatasetSpec]]:
+    """The training adapters and the benchmark loaders: the one catalogue of datasets, in two views.
+
+    Imported when asked for, not at the top: the adapters import this module, and the benchmark loaders
+    live in ``evaluation/``, above ``data/``. An adapter that fails to import raises here.
+    """
+    from bdtrack.data.datasets import TRAIN_DATASETS
+    from bdtrack.evaluation.benchmarks import BENCHMARKS
+
+    return TRAIN_DATASETS, BENCHMARKS
+
+
 def all_datasets() -> dict[str, DatasetSpec]:
-    """Training datasets and benchmarks together (benchmarks win on a name clash)."""
-    specs: dict[str, DatasetSpec] = {}
-    try:
-        from bdtrack.data.datasets import TRAIN_DATASETS
-
-        specs.update(TRAIN_DATASETS)
-    except ImportError:
-        pass
-    try:
-        from bdtrack.evaluation.benchmarks import BENCHMARKS
-
-        specs.update(BENCHMARKS)
-    except ImportError:
-        pass
-    return specs
+    """Training datasets and benchmarks together (benchmarks win on a name clash: ``folder``'s evaluation
+    view, which keeps a sequence whose frame count differs from its rows for the check to report)."""
+    train, benchmarks = catalogues()
+    return {**train, **benchmarks}
 
 
 def get_dataset(name: str) -> DatasetSpec:

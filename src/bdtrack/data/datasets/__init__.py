@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from bdtrack.data.datasets import coco, folder, got10k, lasot, trackingnet
 from bdtrack.data.datasets.source import PairSource, TrainDatasetSpec, source_from_spec
-from bdtrack.data.registry import DatasetLayoutError, DatasetSpec
+from bdtrack.data.registry import DatasetLayoutError, DatasetSpec, catalogues
 
 TRAIN_DATASETS: dict[str, DatasetSpec] = {
     "got10k": TrainDatasetSpec(
@@ -62,17 +62,14 @@ def train_spec(name: str) -> DatasetSpec:
     """The adapter for ``name``: a training adapter, else a benchmark loader (e.g. ``uav123``).
 
     Benchmark trees in their own layout (such as the synthetic UAV123-layout train split) are used for
-    training through the benchmark's loader, looked up lazily.
+    training through the benchmark's loader (:func:`~bdtrack.data.registry.catalogues`).
     """
-    if name in TRAIN_DATASETS:
-        return TRAIN_DATASETS[name]
-    try:
-        from bdtrack.evaluation.benchmarks import BENCHMARKS
-    except ImportError:
-        BENCHMARKS = {}
-    if name in BENCHMARKS:
-        return BENCHMARKS[name]
-    known = sorted(set(TRAIN_DATASETS) | set(BENCHMARKS))
+    train, benchmarks = catalogues()
+    if name in train:
+        return train[name]
+    if name in benchmarks:
+        return benchmarks[name]
+    known = sorted(set(train) | set(benchmarks))
     raise DatasetLayoutError(f"unknown training dataset {name!r}; known: {', '.join(known)}")
 
 
