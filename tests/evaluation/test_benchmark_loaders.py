@@ -45,8 +45,8 @@ def test_uav123_tables_have_the_official_totals():
 
 
 def test_other_official_tables():
+    from bdtrack.data.datasets.lasot import test_list
     from bdtrack.evaluation.benchmarks.dtb70 import DTB70_LENGTHS
-    from bdtrack.evaluation.benchmarks.lasot import test_list
     from bdtrack.evaluation.benchmarks.otb import official_lengths as otb_lengths
     from bdtrack.evaluation.benchmarks.uavdt import UAVDT_LENGTHS
 
@@ -250,13 +250,24 @@ def test_lasot_test_visibility_and_own_list(tmp_path):
     (seq / "out_of_view.txt").write_text("0,0,0,1\n")
     for i in range(1, 5):
         write_jpg(seq / "img" / f"{i:08d}.jpg")
+    # The rule of both LaSOT views: a listed sequence that is missing stops the load (training's rule;
+    # the benchmark loader used to skip the 279 missing ones and score the one that is there).
+    missing = r"lasot_test: 279 of the 280 LaSOT 'test' sequences are missing under .*\(airplane-9, airplane-13,"
+    with pytest.raises(DatasetLayoutError, match=missing):
+        load("lasot_test", tmp_path)
+    (tmp_path / "testing_set.txt").write_text("airplane-1\n")
     s = load("lasot_test", tmp_path)["airplane-1"]
     assert s.visible.tolist() == [True, True, False, False] and s.frames[0].name == "00000001.jpg"
-    assert all(p.is_file() for p in s.frames)
+    assert all(p.is_file() for p in s.frames) and s.dataset == "lasot_test"
+    assert check("lasot_test", tmp_path, {"airplane-1": s}).ok
+    (tmp_path / "testing_set.txt").unlink()
     report = check("lasot_test", tmp_path, {"airplane-1": s})
     assert any("280 sequences officially; this tree has 1" in p for p in report.problems)
-    (tmp_path / "testing_set.txt").write_text("airplane-1\n")
-    assert check("lasot_test", tmp_path, {"airplane-1": s}).ok
+    # A listed sequence without its class level is found as well; so is a list file given as the split.
+    (tmp_path / "airplane").rename(tmp_path / "flat")
+    (tmp_path / "flat" / "airplane-1").rename(tmp_path / "airplane-1")
+    (tmp_path / "names.txt").write_text("airplane-1\n")
+    assert load("lasot_test", tmp_path, str(tmp_path / "names.txt"))["airplane-1"].visible.sum() == 2
 
 
 def test_got10k_val_and_test(tmp_path):
