@@ -51,7 +51,7 @@ def frames_by_number(folder: Path, first: int, count: int, digits: int = 4) -> l
     return [by_number.get(i, folder / f"{i:0{digits}d}.jpg") for i in range(first, first + count)]
 
 
-def read_flags(path: Path, names: Seq[str], extra: Seq[str] = (), where: str = "") -> dict[str, bool]:
+def read_attributes(path: Path, names: Seq[str], extra: Seq[str] = (), where: str = "") -> dict[str, bool]:
     """Reads a one-line attribute file of 0/1 flags (commas or whitespace) into ``{name: flag}``.
 
     Args:

@@ -23,7 +23,7 @@ from bdtrack.evaluation.benchmarks.common import (
     list_frames,
     make_sequence,
     parse_lengths,
-    read_flags,
+    read_attributes,
 )
 
 ATTRIBUTES = ("SV", "ARV", "OCC", "DEF", "FCM", "IPR", "OPR", "OV", "BC", "SOA", "MB")
@@ -54,7 +54,7 @@ def load_dtb70(root: Path, split: str = "") -> list[Sequence]:
 
     def one(folder: Path) -> Sequence:
         att = root / "att" / f"{folder.name}.txt"
-        attributes = read_flags(att, ATTRIBUTES, where="dtb70") if att.is_file() else {}
+        attributes = read_attributes(att, ATTRIBUTES, where="dtb70") if att.is_file() else {}
         boxes = read_boxes(folder / "groundtruth_rect.txt")
         return make_sequence(folder.name, list_frames(folder / "img"), boxes, "dtb70", attributes)
 

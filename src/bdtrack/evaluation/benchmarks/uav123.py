@@ -33,7 +33,7 @@ from bdtrack.evaluation.benchmarks.common import (
     make_sequence,
     numbered_frames,
     parse_lengths,
-    read_flags,
+    read_attributes,
 )
 
 ATTRIBUTES = ("SV", "ARC", "LR", "FM", "FOC", "POC", "OV", "BC", "IV", "VC", "CM", "SOB")
@@ -133,7 +133,7 @@ def _load(
         folder, first, _ = table.get(name, (name, 1, 0))
         frames = numbered_frames(data / folder, first, len(boxes), 6)
         att_path = anno / "att" / f"{name}.txt"
-        attributes = read_flags(att_path, ATTRIBUTES, EXTRA_ATTRIBUTES, dataset) if att_path.is_file() else {}
+        attributes = read_attributes(att_path, ATTRIBUTES, EXTRA_ATTRIBUTES, dataset) if att_path.is_file() else {}
         return make_sequence(name, frames, boxes, dataset, attributes)
 
     return load_each(files, one)

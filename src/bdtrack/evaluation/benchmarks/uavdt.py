@@ -27,7 +27,7 @@ from bdtrack.evaluation.benchmarks.common import (
     list_frames,
     make_sequence,
     parse_lengths,
-    read_flags,
+    read_attributes,
 )
 
 ATTRIBUTES_9 = ("BC", "CM", "OM", "SO", "IV", "OB", "SV", "LT", "LO")
@@ -61,7 +61,7 @@ def _layout(root: Path) -> tuple[Path, Path, Path]:
 def _flags(path: Path) -> dict[str, bool]:
     text = path.read_text(encoding="utf-8", errors="replace").replace(",", " ").split()
     names = ATTRIBUTES_8 if len(text) == len(ATTRIBUTES_8) else ATTRIBUTES_9
-    return read_flags(path, names, where="uavdt")
+    return read_attributes(path, names, where="uavdt")
 
 
 def load_uavdt(root: Path, split: str = "") -> list[Sequence]:

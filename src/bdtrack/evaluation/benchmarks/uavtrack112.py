@@ -18,7 +18,7 @@ from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_flags
+from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_attributes
 
 ATTRIBUTES = ("FM", "LR", "LT", "ARC", "SV", "POC", "FOC", "CM", "OV", "IV", "LI", "VC", "SO")
 
@@ -35,7 +35,7 @@ def _load(root: Path, anno_dir: str, dataset: str) -> list[Sequence]:
     def one(path: Path) -> Sequence:
         name = path.stem
         att = root / "att" / f"{name}.txt"
-        attributes = read_flags(att, ATTRIBUTES, where=dataset) if att.is_file() else {}
+        attributes = read_attributes(att, ATTRIBUTES, where=dataset) if att.is_file() else {}
         frames = list_frames(root / "data_seq" / name)
         return make_sequence(name, frames, read_boxes(path), dataset, attributes)
 

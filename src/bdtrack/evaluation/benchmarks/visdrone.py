@@ -23,7 +23,7 @@ from bdtrack.data.annotations import read_boxes
 from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_flags
+from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_attributes
 
 ATTRIBUTES = ("ARC", "BC", "CM", "FM", "FOC", "IV", "LR", "OV", "POC", "SOB", "SV", "VC")
 
@@ -78,7 +78,7 @@ def _load(root: Path, split: str, year: int) -> list[Sequence]:
         else:
             raise DatasetLayoutError(f"{dataset}: sequence {name!r} has neither {anno} nor {init}")
         att = base / "attributes" / f"{name}_attr.txt"
-        attributes = read_flags(att, ATTRIBUTES, where=dataset) if att.is_file() else {}
+        attributes = read_attributes(att, ATTRIBUTES, where=dataset) if att.is_file() else {}
         return make_sequence(name, frames, boxes, dataset, attributes)
 
     return load_each(seq_dirs, one)
