@@ -31,7 +31,7 @@ stage() {
     [ "$variant" = nombrv ] && extra=(train.mbrv=false)
     [ -n "$init" ] && start=(--init-from "$work/runs/${init%%/*}_$variant/${init#*/}")
     [ -d "$work/runs/${name}_$variant/checkpoints" ] && start=(--resume auto)
-    $bd train configs/synth_bundled.yaml "$datasets" train.progress=false "$@" "${extra[@]}" \
+    $bd train synth_bundled "$datasets" train.progress=false "$@" "${extra[@]}" \
       --out "$work/runs/${name}_$variant" "${start[@]}" &
   done
   wait

@@ -54,17 +54,18 @@ def test_amp_modes() -> None:
         TrainConfig(amp="fp32")
 
 
-def test_presets_are_packaged_copies() -> None:
+def test_presets_are_packaged_once() -> None:
     packaged = REPO / "src" / "bdtrack" / "configs"
     presets = {"bdtrack_deit_tiny", "bdtrack_vit_tiny", "baseline_deit_tiny", "cpu_small", "synth_bundled"}
     assert presets <= set(preset_names())
     # The README names each of them as a preset (`NAME`), so each must be packaged.
     readme = (REPO / "README.md").read_text()
     assert all(f"`{name}`" in readme for name in presets)
-    for path in packaged.glob("*.yaml"):
-        assert path.read_text() == (REPO / "configs" / path.name).read_text(), path.name
-    # Every run config in configs/ (packaged or not) loads: no unknown keys, sizes consistent.
-    for path in (REPO / "configs").glob("*.yaml"):
+    # A preset is said once, in the package: the repository's configs/ holds only run configs that are not.
+    repo_configs = sorted((REPO / "configs").glob("*.yaml"))
+    assert repo_configs and not {p.stem for p in repo_configs} & set(preset_names())
+    # Every run config (packaged or not) loads: no unknown keys, sizes consistent.
+    for path in [*packaged.glob("*.yaml"), *repo_configs]:
         load_run_config(path)
 
 

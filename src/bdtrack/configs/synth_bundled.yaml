@@ -3,7 +3,7 @@
 # the synthetic UAV train split on a 2-core CPU. Half-size crops (template 64 px, search 128 px) are what
 # one CPU session can train; everything else is the paper's recipe scaled to the budget.
 #   bdtrack data synth --out SYNTH_TRAIN --split train --sequences 80 --frames 200
-#   bdtrack train configs/synth_bundled.yaml 'data.datasets=[{name: uav123, root: SYNTH_TRAIN}]' --out RUN
+#   bdtrack train synth_bundled 'data.datasets=[{name: uav123, root: SYNTH_TRAIN}]' --out RUN
 # then five continuation stages (--init-from, overrides of epochs and lr; from stage 3 on also on more
 # train sequences of other seeds): the commands are in docs/models/bdtrack_synth.md and
 # benchmarks/synth_results.sh.

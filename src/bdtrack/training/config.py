@@ -239,6 +239,8 @@ def resolve_config_path(name_or_path: str | Path) -> Path:
     if path.is_file():
         return path
     stem = path.name[: -len(".yaml")] if path.name.endswith(".yaml") else path.name
+    # configs/NAME.yaml is where the presets lived in the repository before the package held the only
+    # copy; run folders' recorded command lines still name them so.
     if path.parent == Path(".") or str(path.parent) == "configs":
         packaged = resources.files("bdtrack") / "configs" / f"{stem}.yaml"
         if packaged.is_file():
