@@ -64,7 +64,7 @@ def test_stages_compose_to_the_forward(tiny_cfg):
     z, x = _inputs(tiny_cfg)
     with torch.no_grad():
         out = net(z, x, policy="full")
-        t = net.stem(z, x)
+        t = net.tokens_by_depth(z, x, last=tiny_cfg.n_enf)[-1]
         for b in range(tiny_cfg.n_enf, tiny_cfg.depth):
             net.exit_score(b, t)
             t = net.run_block(b, t)

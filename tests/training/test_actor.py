@@ -87,7 +87,7 @@ def test_blurred_pass_follows_clean_exit_depth() -> None:
     with torch.no_grad():
         fc = net.exit_gates["2"].fc
         fc.weight.normal_(0, 20.0)
-        logits = fc(net.stem(inputs["template"], inputs["search"])[:, :, 0]).squeeze(1)
+        logits = fc(net.tokens_by_depth(inputs["template"], inputs["search"], last=mcfg.n_enf)[-1][:, :, 0]).squeeze(1)
         fc.bias.add_(torch.logit(torch.tensor(0.95)) - logits.median())  # about half exit at the first gate
         net.exit_gates["3"].fc.bias.fill_(3.0)
     out = actor.forward(model, inputs)

@@ -2,7 +2,8 @@
 
 The forward runs in stages so that an exporter can run each on its own:
 
-* :meth:`BDTrackNet.stem`: patch embedding, position embeddings and the first ``n_enf`` blocks;
+* the patch embedding with position embeddings (``backbone.embed``) and the first ``n_enf`` blocks, which
+  run on every frame (:meth:`BDTrackNet.tokens_by_depth` gives the tokens after them);
 * :meth:`BDTrackNet.exit_score` and :meth:`BDTrackNet.run_block`: the gate of one later block, then the
   block itself;
 * :meth:`BDTrackNet.head`: final norm, the search tokens as a 16×16 map, the center head.
@@ -55,13 +56,6 @@ class BDTrackNet(nn.Module):
     def gated_blocks(self) -> range:
         """0-based indices of the blocks that have an exit gate."""
         return range(self.cfg.n_enf, self.cfg.depth) if self.exit_gates is not None else range(0)
-
-    def stem(self, template: torch.Tensor, search: torch.Tensor) -> torch.Tensor:
-        """Embedding and the first ``n_enf`` blocks: (B,3,Hz,Wz), (B,3,Hx,Wx) → (B, K, d)."""
-        x = self.backbone.embed(template, search)
-        for blk in self.backbone.blocks[: self.cfg.n_enf]:
-            x = blk(x)
-        return x
 
     def exit_score(self, block: int, tokens: torch.Tensor) -> torch.Tensor:
         """Exit score e (B,) of the gate in front of ``block``, from the tokens that block would read."""

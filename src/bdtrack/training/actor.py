@@ -279,14 +279,3 @@ class BDTrackActor:
         if mask.numel():
             stats["exit_score"] = (scores.float() * mask).sum() / mask.sum().clamp_min(1)
         return loss, {k: v.detach() for k, v in stats.items()}
-
-    def __call__(
-        self,
-        model: nn.Module,
-        batch: dict[str, torch.Tensor],
-        device: torch.device,
-        generator: torch.Generator | None = None,
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """prepare → forward → compute_losses (the caller sets autocast around it)."""
-        outputs = self.forward(model, self.prepare(batch, device, generator))
-        return self.compute_losses(batch, outputs)
