@@ -28,7 +28,7 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    """The BDTrack network (METHOD.md §1, §2, §4). Defaults are BDTrack-DeiT.
+    """The BDTrack network (the paper's §3: ViT backbone, DEEM, OSTrack's head). Defaults are BDTrack-DeiT.
 
     Attributes:
         name: Preset name, for reports.
@@ -188,7 +188,7 @@ def parse_exit_policy(policy: str | ExitPolicy, source: str = "exit policy") -> 
 
 @dataclasses.dataclass(frozen=True)
 class TrackConfig:
-    """Inference settings of the tracker (METHOD.md §6).
+    """Inference settings of the tracker (OSTrack's: crops around the previous box, Hann window, argmax).
 
     Attributes:
         template_factor: Template crop side over sqrt(w·h).

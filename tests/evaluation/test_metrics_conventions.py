@@ -1,4 +1,4 @@
-"""OPE metrics: the evaluation.md §1.6 vectors in every convention, the perfect tracker, got10k equality."""
+"""OPE metrics: six frames that tell the conventions apart, the perfect tracker, got10k equality."""
 
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ PRED = np.array(
     [[11, 11, 20, 20], [12, 12, 20, 20], [50, 50, 20, 20], [0, 5, 20, 20], [30, 30, 10, 10], [14, 14, 0, 0]], float
 )
 
-# evaluation.md §1.6: (AUC, S(0.5), P(20)); bdtrack = OSTrack/AVTrack with non-'uav' keys.
+# (AUC, S(0.5), P(20)) by convention: the pysot and got10k rows from running those toolkits' own functions, the
+# others worked out from their code as read; bdtrack = OSTrack/AVTrack with non-'uav' keys.
 TABLE = {
     "pytracking_uav": (0.3254, 0.3333, 1.0000),
     "bdtrack": (0.4841, 0.5000, 0.6667),

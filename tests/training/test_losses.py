@@ -1,4 +1,4 @@
-"""Each loss against values worked out by hand on small tensors (METHOD.md §2–§4, lineage.md §6)."""
+"""Each loss against values worked out by hand on small tensors (L_spar, L_br and OSTrack's task losses)."""
 
 from __future__ import annotations
 

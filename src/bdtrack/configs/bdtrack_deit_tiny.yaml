@@ -1,4 +1,4 @@
-# BDTrack-DeiT as the paper trains it (METHOD.md §1-§5). One GPU:
+# BDTrack-DeiT as the paper trains it (its §3 and §4.1, Aba-ViTrack's recipe). One GPU:
 #   bdtrack train bdtrack_deit_tiny --pretrained deit_tiny_patch16_224.pth --out runs/bdtrack_deit_tiny
 # Data roots: $BDTRACK_DATA/<dataset folder>, or data.datasets with explicit roots.
 name: bdtrack_deit_tiny

@@ -1,4 +1,5 @@
-# BDTrack-ViT (ViT-tiny AugReg backbone weights) as the paper trains it (METHOD.md §1-§5). One GPU:
+# BDTrack-ViT (ViT-tiny AugReg backbone weights) as the paper trains it (its §3 and §4.1, Aba-ViTrack's
+# recipe). One GPU:
 #   bdtrack train bdtrack_vit_tiny --pretrained vit_tiny_augreg_in21k_ft_in1k.npz --out runs/bdtrack_vit_tiny
 # Data roots: $BDTRACK_DATA/<dataset folder>, or data.datasets with explicit roots.
 name: bdtrack_vit_tiny

@@ -1,4 +1,4 @@
-"""The augmentations of the training pairs (METHOD.md §5, lineage.md §4.2), as small pure functions.
+"""The augmentations of the training pairs (OSTrack's, kept by Aba-ViTrack and AVTrack), as small pure functions.
 
 Joint (one decision for template and search frame): grayscale with p 0.05, horizontal flip with p 0.5,
 both on the full frames. Per crop (independent decisions for template and search): brightness ×U(0.8,

@@ -1,4 +1,4 @@
-"""The linear motion blur m(Z) of MBRV (METHOD.md §3), as a batched torch op for CPU and GPU.
+"""The linear motion blur m(Z) of MBRV (the paper's §3.2), as a batched torch op for CPU and GPU.
 
 The kernel family is that of the "Cut, Paste and Learn" generator, i.e. pyblur's linear motion blur:
 line length L ∈ {3, 5, 7, 9}; type ``full`` (the whole line through the centre), ``right`` (centre to
@@ -11,11 +11,12 @@ in pyblur), so a ``right`` line smears the image towards +x.
 
 Differences from pyblur (``linear_motion_blur``), all deliberate:
 
-* border: replicate (pyblur pads with white, 255) [choice, METHOD.md §3];
+* border: replicate (pyblur pads with white, 255) [choice: the paper does not say];
 * no rounding: float in, float out (pyblur truncates to uint8);
 * exact angles of the discrete set (the generator truncates them with ``int()``; pyblur ≥ 1.2 then
   uses the truncated angle as is, pyblur 0.2.3 snapped it back to the set);
-* no shared-state mutation (pyblur 0.2.3's half lines degraded its table, lineage.md §7).
+* no shared-state mutation (pyblur 0.2.3's half lines overwrote its table of lines in place, so after a
+  ``right`` and a ``left`` call an (L, angle) entry became a one-pixel kernel: no blur).
 
 Each sample of a batch gets its own kernel; the same kernel blurs all channels. Kernels are zero-padded
 to 9×9 and applied in one grouped ``conv2d``.

@@ -1,4 +1,5 @@
-"""Training-data settings (METHOD.md §5): which datasets, how pairs are sampled, cropped and augmented."""
+"""Training-data settings (Aba-ViTrack's recipe, which the paper follows): which datasets, how pairs are
+sampled, cropped and augmented."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """From two frames and their boxes to one training pair: joint augmentation, jittered crops, per-crop
-augmentation and the validity checks (METHOD.md §5, lineage.md §4.2; pytracking's ``STARKProcessing``).
+augmentation and the validity checks (OSTrack's pipeline, kept by AVTrack; pytracking's ``STARKProcessing``).
 
 Crops use :mod:`bdtrack.tracking.crops` (``crop_window``, ``warp_crop``, ``box_to_crop``,
 ``valid_mask``), the tracker's own geometry, so training and inference see the same crops. The GT box

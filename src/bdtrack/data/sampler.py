@@ -1,4 +1,4 @@
-"""Training pairs: which dataset, sequence and frames (METHOD.md §5, lineage.md §4.2), as a map-style
+"""Training pairs: which dataset, sequence and frames (OSTrack's sampler, kept by AVTrack), as a map-style
 ``torch.utils.data.Dataset``, and the DataLoader around it.
 
 Sampling, as pytracking's ``TrackingSampler`` in ``causal`` mode with one template and one search frame:

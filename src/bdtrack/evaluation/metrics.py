@@ -8,7 +8,7 @@ d = 0..50 px (score at 20 px), and the normalised precision curve over 0..0.50 (
 Sequences are averaged with equal weight.
 
 The toolkits disagree on the first frame, on which ground-truth rows are valid, on what an invalid row
-counts as, and on degenerate predictions (``evaluation.md`` §1.2). A :class:`Convention` names each choice;
+counts as, and on degenerate predictions. A :class:`Convention` names each choice;
 :data:`CONVENTIONS` holds the ones this package reproduces. ``bdtrack`` (the default) is the BDTrack
 group's line (OSTrack → Aba-ViTrack/AVTrack ``extract_results`` with their UAV loaders' keys).
 """

@@ -2,7 +2,7 @@
 
 Graphs are traced with the TorchScript-based exporter (``dynamo=False``, opset 17): its files run in
 ONNX Runtime, OpenVINO and OpenCV's DNN module, while the dynamo exporter's files crash OpenCV 5's DNN
-engine (``assets.md`` §2). Batch size and crop sizes are fixed.
+engine (a segfault, seen with OpenCV 5.1). Batch size and crop sizes are fixed.
 """
 
 from __future__ import annotations

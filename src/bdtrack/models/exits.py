@@ -1,4 +1,4 @@
-"""DEEM: the dynamic early exit module (METHOD.md §2).
+"""DEEM: the dynamic early exit module (the paper's §3.3).
 
 Before block ``b`` (0-based; layer i = b + 1 in the paper's numbering) for every ``b ≥ n_enf``, an exit
 gate reads the first channel of every token output by the previous block (``t[:, :, 0]``, K values) and

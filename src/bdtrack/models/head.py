@@ -1,4 +1,4 @@
-"""OSTrack's center head and its box decoding (METHOD.md §4).
+"""OSTrack's center head and its box decoding (the paper's §3.4).
 
 Three towers (ctr, offset, size) of conv3×3+BN+ReLU 192→256→128→64→32, each closed by a 1×1 conv to
 1 / 2 / 2 channels. Parameter names match OSTrack's ``box_head`` (``conv1_ctr.0``, ``conv5_size``, …).

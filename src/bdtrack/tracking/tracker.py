@@ -1,4 +1,4 @@
-"""The tracker: sees frames only, never ground truth (METHOD.md §6).
+"""The tracker: sees frames only, never ground truth.
 
 Frame 1 gives the template (crop 2·sqrt(wh) → 128) once. Every later frame gives a search crop
 (4·sqrt(wh) → 256) around the previous box. With ``box_update=argmax`` (the paper) the score map is

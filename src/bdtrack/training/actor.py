@@ -3,7 +3,7 @@
 A batch (the data side's contract) is a dict of tensors: ``template`` (B,3,Ht,Wt) and ``search``
 (B,3,Hs,Ws) float RGB in [0, 1], not normalised; ``template_box`` and ``search_box`` (B,4) normalised
 (x1, y1, w, h) in crop coordinates. :meth:`BDTrackActor.prepare` moves it to the device, blurs the
-template for MBRV (before normalisation, METHOD.md §3) and normalises with the ImageNet mean/std;
+template for MBRV (before normalisation) and normalises with the ImageNet mean/std;
 :class:`TrainingModel` runs the clean pass and the blurred pass at the clean pass's exit depth in one
 forward (so DistributedDataParallel sees one forward per step); :meth:`BDTrackActor.compute_losses` gives
 L = L_cls + 2·L_iou + 5·L_L1 + ρ·L_br + γ·L_spar and a dict of detached stats.

@@ -2,7 +2,8 @@
 
 A run is ``RunConfig(model, data, train)``, loaded from YAML with the machinery of :mod:`bdtrack.config`
 (unknown keys rejected, dotted overrides such as ``train.lr=4e-4``). The defaults are the paper's recipe
-(METHOD.md §2–§5); each departure is an option here.
+(the paper's §3 and §4.1, with Aba-ViTrack's configuration where the paper defers to it); each departure is an
+option here.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ class TrainConfig:
         cls_weight / giou_weight / l1_weight: Weights of the focal, GIoU and L1 losses (1, 2, 5).
         focal_alpha / focal_beta: Exponents of the weighted focal loss (2, 4).
         heatmap_min_overlap: CornerNet min overlap of the Gaussian radius (0.7).
-        mbrv: Run the blurred-template pass and L_br (MBRV, METHOD.md §3).
+        mbrv: Run the blurred-template pass and L_br (MBRV, the paper's §3.2).
         br_weight: ρ, the weight of L_br (1e-4).
         spar_weight: γ, the weight of L_spar (1e3).
         spar_target: τ, the target mean exit score of L_spar (0.4).

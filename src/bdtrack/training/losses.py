@@ -1,4 +1,4 @@
-"""The losses of BDTrack (METHOD.md §2–§4, lineage.md §6).
+"""The losses of BDTrack (the paper's §3.2–§3.4; the task losses are OSTrack's).
 
 * :func:`gaussian_heatmap`: the GT score map, a Gaussian at the rounded GT centre with CornerNet's
   radius (min overlap 0.7) in the lineage's "bug version", truncated to an integer, σ = (2r+1)/6.

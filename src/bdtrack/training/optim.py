@@ -1,4 +1,4 @@
-"""Optimiser, schedule and mixed precision of the recipe (METHOD.md §5, lineage.md §4.1).
+"""Optimiser, schedule and mixed precision of the recipe (AVTrack's and Aba-ViTrack's training YAML).
 
 AdamW with two parameter groups: parameters whose name starts with ``backbone.`` at
 ``lr · backbone_lr_mult`` (4e-5), everything else (the center head and the DEEM exit gates) at ``lr``

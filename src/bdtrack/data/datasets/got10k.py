@@ -1,6 +1,6 @@
 """GOT-10k (train / val), with the vot-train and vot-val splits of pytracking shipped in the package.
 
-Layout (``evaluation.md`` §2.6)::
+Layout, as published::
 
     <root>/train/list.txt                      one sequence folder name per line (9335)
     <root>/train/GOT-10k_Train_000001/00000001.jpg ...   8 digits, from 1

@@ -1,6 +1,6 @@
 """LaSOT, with its 1120-sequence train list (and the 280-sequence test list) shipped in the package.
 
-Layout (``evaluation.md`` §2.6)::
+Layout, as published::
 
     <root>/<class>/<class>-<n>/img/00000001.jpg ...    8 digits, from 1
                               groundtruth.txt          x,y,w,h per frame (comma)

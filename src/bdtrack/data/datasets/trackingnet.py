@@ -1,6 +1,6 @@
 """TrackingNet training chunks TRAIN_0 … TRAIN_11.
 
-Layout (``evaluation.md`` §2.6)::
+Layout, as published::
 
     <root>/TRAIN_<k>/anno/<video>.txt            x,y,w,h per frame (comma)
     <root>/TRAIN_<k>/frames/<video>/0.jpg ...    0-based, no zero padding

@@ -30,7 +30,7 @@ from bdtrack.evaluation.benchmarks.common import (
     parse_table,
 )
 
-# name → (first frame, last frame); evaluation.md §2.6 and the OTB configuration.
+# name → (first frame, last frame): pytracking's OTB special cases and the OTB configuration's end frames.
 OTB100_RANGES: dict[str, tuple[int, int]] = {}
 for _name, _span in parse_table(
     """

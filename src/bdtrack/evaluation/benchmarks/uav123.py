@@ -39,7 +39,8 @@ from bdtrack.evaluation.benchmarks.common import (
 ATTRIBUTES = ("SV", "ARC", "LR", "FM", "FOC", "POC", "OV", "BC", "IV", "VC", "CM", "SOB")
 EXTRA_ATTRIBUTES = ("MB",)
 
-# folder → pieces (name, first frame, last frame) at 30 fps; evaluation.md §2.1.
+# folder → pieces (name, first frame, last frame) at 30 fps; the lists of got10k's uav123.json and
+# pytracking's uavdataset.py, which agree.
 UAV123_SPLITS: dict[str, tuple[tuple[str, int, int], ...]] = {
     "bird1": (("bird1_1", 1, 253), ("bird1_2", 775, 1477), ("bird1_3", 1573, 2437)),
     "car1": (("car1_1", 1, 751), ("car1_2", 751, 1627), ("car1_3", 1627, 2629)),
