@@ -9,6 +9,7 @@ import pytest
 
 from bdtrack.cli import options
 from bdtrack.cli.main import build_parser, main
+from bdtrack.config import ModelConfig
 
 
 def _commands(parser: argparse.ArgumentParser, path: str = "bdtrack"):
@@ -51,7 +52,20 @@ def _option(parser, flag):
     return next((a for a in parser._actions if flag in a.option_strings), None)
 
 
-@pytest.mark.parametrize("flag", ["--threads", "--device", "--backend", "--precision", "--export-dir"])
+@pytest.mark.parametrize(
+    "flag",
+    [
+        "--threads",
+        "--device",
+        "--backend",
+        "--precision",
+        "--export-dir",
+        "--model",
+        "--trust-pickle",
+        "--exit-policy",
+        "--no-progress",
+    ],
+)
 def test_shared_flags_mean_the_same_in_every_command(flag):
     found = {path: a for path, p in COMMANDS.items() if (a := _option(p, flag)) is not None}
     assert len(found) >= 2, f"{flag} in {sorted(found)}"
@@ -66,10 +80,21 @@ def test_shared_flags_mean_the_same_in_every_command(flag):
             assert tuple(action.choices) == options.BACKENDS and action.default == "auto", path
         elif flag == "--precision":
             assert tuple(action.choices) == options.PRECISIONS and action.default == "fp32", path
-        else:
+        elif flag == "--export-dir":
             assert action.help == "where an exported backend keeps its files (default: the cache)", path
+        elif flag == "--model":
+            assert action.default == ModelConfig().name == "bdtrack_deit_tiny", path
+        elif flag == "--trust-pickle":
+            assert action.default is False and action.help == "allow unpickling OSTrack/AVTrack checkpoints", path
+        elif flag == "--exit-policy":
+            assert action.type is options.exit_policy_value and action.default == "dynamic", path
+            assert action.help == "dynamic, full, fixed:k, patience:t or confidence:s (default: dynamic)", path
+        else:
+            assert action.default is False and action.help == "no progress bar", path
     if flag == "--threads":
         assert {"bdtrack track", "bdtrack eval", "bdtrack demo", "bdtrack bench", "bdtrack profile"} <= set(found)
+    if flag == "--model":
+        assert {"bdtrack track", "bdtrack eval", "bdtrack export", "bdtrack bench", "bdtrack profile"} <= set(found)
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from bdtrack.cli.options import UsageError, add_command, add_export_dir_argument, add_threads_argument
+from bdtrack.cli.options import (
+    UsageError,
+    add_command,
+    add_export_dir_argument,
+    add_model_argument,
+    add_threads_argument,
+)
 
 
 def _csv(text: str) -> tuple[str, ...]:
@@ -40,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="checkpoint; default: random weights of --model (exit depths are then "
         "arbitrary: read the fixed:k rows and the depth histogram)",
     )
-    p.add_argument("--model", default="bdtrack_deit_tiny", help="preset for random weights (default: %(default)s)")
+    add_model_argument(p, help="preset for random weights (default: %(default)s)")
     p.add_argument("--frames", type=int, default=300, help="timed frames per configuration (default: 300)")
     p.add_argument("--warmup", type=int, default=30, help="untimed frames first (default: 30)")
     p.add_argument("--size", type=_size, default=(720, 1280), metavar="WxH", help="frame size (default: 1280x720)")

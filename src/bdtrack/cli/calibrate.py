@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import argparse
 
-from bdtrack.cli.options import UsageError, add_command, add_device_argument, add_threads_argument, select_sequences
+from bdtrack.cli.options import (
+    UsageError,
+    add_command,
+    add_dataset_arguments,
+    add_device_argument,
+    add_threads_argument,
+    select_sequences,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,9 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         ],
     )
     p.add_argument("weights", help="BDTrack weights (.safetensors / .pt) with exit gates")
-    p.add_argument("--dataset", required=True, help="benchmark name of the validation sequences (e.g. uav123)")
-    p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
-    p.add_argument("--split", help="split or subset (default: the benchmark's first)")
+    add_dataset_arguments(p, "benchmark name of the validation sequences (e.g. uav123)")
     p.add_argument("--sequences", help="comma-separated sequence names to use (default: all)")
     goal = p.add_mutually_exclusive_group(required=True)
     goal.add_argument("--target-depth", type=float, help="the most accurate threshold with at most this mean depth")

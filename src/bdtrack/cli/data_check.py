@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from bdtrack.cli.options import add_command
+from bdtrack.cli.options import add_command, add_progress_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="which frames to decode: first and last of each sequence (default), all, or none",
     )
     p.add_argument("--max-sequences", type=int, default=0, help="check only the first N sequences (0: all)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(p)
     p.add_argument("--list", action="store_true", help="list the dataset names and exit")
     p.set_defaults(func=run)
 

@@ -18,12 +18,15 @@ from typing import TYPE_CHECKING
 
 from bdtrack.cli.options import (
     add_backend_arguments,
+    add_checkpoint_arguments,
     add_command,
+    add_dataset_arguments,
     add_device_argument,
+    add_exit_policy_argument,
+    add_progress_argument,
     add_threads_argument,
     add_tracker_argument,
     check_network_options,
-    exit_policy_value,
     positive_int,
     select_sequences,
 )
@@ -45,19 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "bdtrack eval --dataset uav123 --root /data/UAV123 --tracker opencv:csrt --threads 1",
         ],
     )
-    p.add_argument("--dataset", required=True, help="benchmark name (uav123, uav123_10fps, uavdt, dtb70, ...)")
-    p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
-    p.add_argument("--split", help="split or subset (default: the benchmark's first)")
+    add_dataset_arguments(p, "benchmark name (uav123, uav123_10fps, uavdt, dtb70, ...)")
     add_tracker_argument(p)
-    p.add_argument("--weights", help="BDTrack checkpoint (default: the bundled model, else an untrained network)")
-    p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
-    p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
-    p.add_argument(
-        "--exit-policy",
-        default="dynamic",
-        type=exit_policy_value,
-        help="dynamic, full, fixed:k, patience:t or confidence:s (default: dynamic)",
-    )
+    add_checkpoint_arguments(p)
+    add_exit_policy_argument(p)
     p.add_argument(
         "-o",
         "--override",
@@ -88,7 +82,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="write pytracking/OSTrack results: tab-separated, truncated to integers",
     )
     p.add_argument("--overwrite", action="store_true", help="rerun sequences that already have results")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from bdtrack.cli.options import add_command
+from bdtrack.cli.options import add_command, add_model_argument, add_trust_pickle_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -26,8 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "'none' or 'random' for a network of --model with random weights (seed 0)",
     )
     p.add_argument("--out", required=True, help="output folder (created)")
-    p.add_argument("--model", default="bdtrack_deit_tiny", help="preset for random weights or config-less files")
-    p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
+    add_model_argument(p, help="preset for random weights or config-less files")
+    add_trust_pickle_argument(p)
     p.set_defaults(func=run)
 
 

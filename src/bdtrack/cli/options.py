@@ -14,6 +14,8 @@ from pathlib import Path
 # bdtrack.tracking.backend.BACKENDS, spelled out here so that parsing does not import torch
 BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16", "int8")
+# The default preset of --model (bdtrack.config.ModelConfig().name; a test keeps them equal)
+DEFAULT_MODEL = "bdtrack_deit_tiny"
 
 # Exit statuses of every command (also in ``bdtrack --help``).
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -185,6 +187,46 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
         "first use, calibrated on the synthetic train split; auto picks onnxruntime for it) (default: fp32)",
     )
     add_export_dir_argument(p)
+
+
+def add_model_argument(p: argparse.ArgumentParser, help: str = "preset used when the checkpoint has no config") -> None:
+    """``--model``: the preset of a network built without a config from a file (each command says when)."""
+    p.add_argument("--model", default=DEFAULT_MODEL, help=help)
+
+
+def add_trust_pickle_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
+
+
+def add_checkpoint_arguments(p: argparse.ArgumentParser) -> None:
+    """``--weights``, ``--model`` and ``--trust-pickle``, as ``Tracker.from_weights`` takes them (track and eval)."""
+    p.add_argument(
+        "--weights",
+        help="checkpoint (.safetensors/.pt, or OSTrack .pth.tar with --trust-pickle); default: the bundled model, "
+        "else an untrained network",
+    )
+    add_model_argument(p)
+    add_trust_pickle_argument(p)
+
+
+def add_exit_policy_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--exit-policy",
+        default="dynamic",
+        type=exit_policy_value,
+        help="dynamic, full, fixed:k, patience:t or confidence:s (default: dynamic)",
+    )
+
+
+def add_dataset_arguments(p: argparse.ArgumentParser, dataset_help: str) -> None:
+    """``--dataset`` (required), ``--root`` and ``--split`` of one benchmark, as ``get_dataset`` takes them."""
+    p.add_argument("--dataset", required=True, help=dataset_help)
+    p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
+    p.add_argument("--split", help="split or subset (default: the benchmark's first)")
+
+
+def add_progress_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def add_export_dir_argument(p: argparse.ArgumentParser) -> None:

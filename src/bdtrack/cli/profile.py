@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bdtrack.cli.options import add_command, add_device_argument, add_threads_argument
+from bdtrack.cli.options import add_command, add_device_argument, add_model_argument, add_threads_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,7 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(exactly, and as thop counts them, the paper's convention) and time one network call per depth.",
         examples=["bdtrack profile", "bdtrack profile --json --no-latency", "bdtrack profile --threads 1 --runs 50"],
     )
-    p.add_argument("--model", default="bdtrack_deit_tiny", help="model preset (default: bdtrack_deit_tiny)")
+    add_model_argument(p, help="model preset (default: %(default)s)")
     p.add_argument("--weights", help="checkpoint to profile instead of a fresh network of --model")
     add_device_argument(p, default="cpu")
     add_threads_argument(p, default="all")

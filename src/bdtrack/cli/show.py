@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bdtrack.cli.options import add_command
+from bdtrack.cli.options import add_command, add_dataset_arguments
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,9 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "--results results/bdtrack/realclips --out cyclist.png --every 5",
         ],
     )
-    p.add_argument("--dataset", required=True, help="benchmark name (uav123, realclips, ...)")
-    p.add_argument("--root", help="dataset root (default: $BDTRACK_DATA/<default folder>)")
-    p.add_argument("--split", help="split or subset (default: the benchmark's first)")
+    add_dataset_arguments(p, "benchmark name (uav123, realclips, ...)")
     p.add_argument("--sequence", required=True, help="sequence name")
     p.add_argument(
         "--results", nargs="+", required=True, metavar="DIR", help="result folders; a tracker is named by its folder"

@@ -12,12 +12,14 @@ import time
 
 from bdtrack.cli.options import (
     add_backend_arguments,
+    add_checkpoint_arguments,
     add_command,
     add_device_argument,
+    add_exit_policy_argument,
+    add_progress_argument,
     add_threads_argument,
     add_tracker_argument,
     check_network_options,
-    exit_policy_value,
     init_box,
     non_negative_int,
     output_file,
@@ -48,22 +50,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(as 'bdtrack pick --save' writes it)",
     )
     add_tracker_argument(p)
-    p.add_argument(
-        "--weights",
-        help="checkpoint (.safetensors/.pt, or OSTrack .pth.tar with --trust-pickle); default: the bundled model",
-    )
-    p.add_argument("--model", default="bdtrack_deit_tiny", help="preset used when the checkpoint has no config")
-    p.add_argument("--trust-pickle", action="store_true", help="allow unpickling OSTrack/AVTrack checkpoints")
-    p.add_argument(
-        "--exit-policy", default="dynamic", type=exit_policy_value, help="dynamic, full or fixed:k (default: dynamic)"
-    )
+    add_checkpoint_arguments(p)
+    add_exit_policy_argument(p)
     add_device_argument(p)
     add_threads_argument(p)
     add_backend_arguments(p)
     p.add_argument("--out", type=output_file, help="write an annotated video here (.mp4)")
     p.add_argument("--boxes", type=output_file, help="write one x,y,w,h line per frame here, as they come")
     p.add_argument("--max-frames", type=non_negative_int, default=0, help="stop after this many frames (0: all)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 
