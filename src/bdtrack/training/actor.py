@@ -3,7 +3,7 @@
 A batch (the data side's contract) is a dict of tensors: ``template`` (B,3,Ht,Wt) and ``search``
 (B,3,Hs,Ws) float RGB in [0, 1], not normalised; ``template_box`` and ``search_box`` (B,4) normalised
 (x1, y1, w, h) in crop coordinates. :meth:`BDTrackActor.prepare` moves it to the device, blurs the
-template for MBRV (before normalisation, METHOD.md §3) and normalises with the ImageNet mean/std;
+template for MBRV (before normalisation) and normalises with the ImageNet mean/std;
 :class:`TrainingModel` runs the clean pass and the blurred pass at the clean pass's exit depth in one
 forward (so DistributedDataParallel sees one forward per step); :meth:`BDTrackActor.compute_losses` gives
 L = L_cls + 2·L_iou + 5·L_L1 + ρ·L_br + γ·L_spar and a dict of detached stats.
@@ -286,14 +286,3 @@ class BDTrackActor:
         if mask.numel():
             stats["exit_score"] = (scores.float() * mask).sum() / mask.sum().clamp_min(1)
         return loss, {k: v.detach() for k, v in stats.items()}
-
-    def __call__(
-        self,
-        model: nn.Module,
-        batch: dict[str, torch.Tensor],
-        device: torch.device,
-        generator: torch.Generator | None = None,
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """prepare → forward → compute_losses (the caller sets autocast around it)."""
-        outputs = self.forward(model, self.prepare(batch, device, generator))
-        return self.compute_losses(batch, outputs)
