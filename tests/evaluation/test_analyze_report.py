@@ -10,6 +10,7 @@ import pytest
 from tests.evaluation.eval_layouts import moving_square_benchmark, write_jpg, write_rows
 
 from bdtrack.cli import analyze
+from bdtrack.cli.options import UsageError
 from bdtrack.evaluation import report
 from bdtrack.evaluation.benchmarks import BENCHMARKS
 from bdtrack.evaluation.metrics import score_sequence
@@ -144,3 +145,30 @@ def test_withheld_ground_truth_is_refused(tmp_path):
     seqs = BENCHMARKS["got10k_test"].load(tmp_path, "test")
     with pytest.raises(ValueError, match="only be scored by the benchmark's server"):
         report.score_results(report.ResultSet("t", "got10k_test", tmp_path), seqs)
+
+
+def test_the_python_api_gives_what_the_command_writes(tmp_path, bench, capsys):
+    from bdtrack.evaluation import Report, analyze
+
+    root, gt = bench
+    for tracker, shift in (("good", 0.0), ("poor", 15.0)):
+        for name, boxes in gt.items():
+            write_result(tmp_path / "res" / tracker / "uav123", name, boxes + [shift, shift, 0, 0])
+    rep = analyze(tmp_path / "res", "uav123", roots=root, convention="pysot")
+    assert isinstance(rep, Report) and [s.tracker for s in rep.scores] == ["good", "poor"]
+    assert rep.scores[0].summary.auc == pytest.approx(20 / 21) and rep.sequence_names == set(gt)
+    argv = [str(tmp_path / "res"), "--dataset", "uav123", "--root", str(root), "--convention", "pysot"]
+    assert run_analyze([*argv, "--out", str(tmp_path / "cli"), "--no-plots"]) == 0
+    written = rep.write_tables(tmp_path / "api")
+    assert [p.name for p in written] == ["table.md", "table.tex", "scores.json"]
+    for p in written:
+        assert p.read_text() == (tmp_path / "cli" / p.name).read_text()
+    with pytest.raises(ValueError, match=r"'nope' .* none of the scored results"):
+        rep.write_plots(tmp_path / "api", cle_sequence="nope")
+    assert not list((tmp_path / "api").glob("*.png"))
+    with pytest.raises(ValueError, match="2 roots for 1 datasets"):
+        analyze(tmp_path / "res", "uav123", roots=[root, root])
+    with pytest.raises(ValueError, match="dataset given twice"):
+        analyze(tmp_path / "res", ["uav123", "uav123"])
+    with pytest.raises(UsageError, match="--cle-sequence 'nope' is in none of the scored results"):
+        run_analyze([*argv, "--out", str(tmp_path / "cli"), "--cle-sequence", "nope"])

@@ -1,12 +1,45 @@
 """Evaluation: benchmark loaders, the one-pass runner, OpenCV peers, metrics under the field's conventions,
 reports and plots. See ``docs/evaluation.md``.
 
+``from bdtrack.evaluation import analyze`` scores result folders as ``bdtrack analyze`` does (a
+:class:`~bdtrack.evaluation.analysis.Report`, whose methods write the tables and plots). The names load on
+first use, so that importing one module of the package does not import the others.
+
 Modules: :mod:`~bdtrack.evaluation.benchmarks` (``BENCHMARKS``), :mod:`~bdtrack.evaluation.runner`
 (``evaluate``), :mod:`~bdtrack.evaluation.peers` (``OpenCVTracker``), :mod:`~bdtrack.evaluation.metrics`
 (``score_sequence``, ``summarize``, ``CONVENTIONS``), :mod:`~bdtrack.evaluation.results` (result files),
-:mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`; for the exit policies
+:mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`, put together by
+:mod:`~bdtrack.evaluation.analysis` (``analyze``, ``Report``); for the exit policies
 :mod:`~bdtrack.evaluation.costs` (MACs per frame), :mod:`~bdtrack.evaluation.depth` (accuracy against depth
 and speed, the comparison with fixed depth), :mod:`~bdtrack.evaluation.bootstrap` and
 :mod:`~bdtrack.evaluation.calibrate` (the exit threshold, the gates' ROC AUC); speed:
 :mod:`~bdtrack.evaluation.speed` (``bdtrack bench``, the ``track()`` step of ``bdtrack profile``).
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# name → module that defines it
+_LAZY = {
+    "analyze": "bdtrack.evaluation.analysis",
+    "Report": "bdtrack.evaluation.analysis",
+}
+
+__all__ = ["Report", "analyze"]
+
+if TYPE_CHECKING:
+    from bdtrack.evaluation.analysis import Report, analyze
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'bdtrack.evaluation' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
