@@ -428,3 +428,32 @@ def test_suspects_rerun_alone_and_only_crashers_fail(tmp_path, monkeypatch, capl
     # crash: a and b in the first, c, d and e in the second, f in the third.
     assert _ScriptedPool.widths == [3, 3, 1, 1, 1]
     assert caplog.text.count("each runs again alone") == 2
+
+
+def test_run_benchmark_runs_one_shard_and_writes_its_record(tmp_path, bench):
+    from bdtrack.evaluation import run_benchmark
+
+    root, _ = bench
+    out = tmp_path / "res"
+    run = run_benchmark(
+        uav123(root), TrackerSpec("opencv", "mosse"), out, dataset="uav123", root=root, shard_of=(2, 2), progress=False
+    )
+    (expected,) = (s.name for s in shard(uav123(root), 2, 2))
+    assert [o.name for o in run.summary.done] == [expected] and sorted(p.name for p in out.glob("*.txt")) == [
+        f"{expected}.txt",
+        f"{expected}_fallback.txt",
+        f"{expected}_time.txt",
+    ]
+    assert run.record_path == out / "eval_run_shard2of2.json"
+    record = json.loads(run.record_path.read_text())
+    assert record["shard"] == "2/2" and record["root"] == str(root) and record["split"] is None
+    assert [s["name"] for s in record["sequences"]] == [expected]
+    assert record["tracker_spec"]["kind"] == "opencv" and record["done"] == 1
+    lines = run.lines()
+    assert (
+        lines[0]
+        == f"opencv-mosse on uav123 shard 2/2: 1 sequences run, 0 skipped (already done), 0 failed; results in {out}"
+    )
+    assert lines[1].startswith("  20 frames, ") and lines[1].endswith(
+        " frames kept the last box after an OpenCV failure"
+    )

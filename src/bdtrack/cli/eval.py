@@ -3,7 +3,9 @@
 Writes ``<seq>.txt``, ``<seq>_time.txt`` (and ``<seq>_exit.txt`` for BDTrack, with ``<seq>_heads.txt``
 under the patience and confidence policies, ``<seq>_fallback.txt`` for OpenCV trackers) into ``--out``
 (default ``results/<tracker>/<dataset>``), plus ``eval_run.json`` with what this call did (for BDTrack
-also the exit policy, model config and weights fingerprint). Score them with ``bdtrack analyze``.
+also the exit policy, model config and weights fingerprint). Score them with ``bdtrack analyze``. The
+command reads its arguments and builds the tracker's spec; the run and its record are
+:func:`bdtrack.evaluation.eval_run.run_benchmark`.
 """
 
 from __future__ import annotations
@@ -152,14 +154,11 @@ def _sigterm_exits(out) -> Iterator[None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
-    from bdtrack.config import to_dict
     from bdtrack.data.registry import get_dataset, resolve_root
-    from bdtrack.evaluation.runner import evaluate, network_record, parse_shard, shard
-    from bdtrack.utils.env import environment_info
-    from bdtrack.utils.io import atomic_write_text
+    from bdtrack.evaluation.eval_run import run_benchmark
+    from bdtrack.evaluation.runner import parse_shard
     from bdtrack.utils.threads import resolve_threads
 
     threads = resolve_threads(args.threads, args.workers)
@@ -169,21 +168,22 @@ def run(args: argparse.Namespace) -> int:
     split = args.split if args.split is not None else dataset.splits[0]
     sequences = dataset.load(root, split)
     sequences = select_sequences(sequences, args.sequences, f"{args.dataset} at {root}")
-    suffix = ""
-    if args.shard:
-        i, n = parse_shard(args.shard)
-        sequences = shard(sequences, i, n)
-        suffix = f"_shard{i}of{n}"
+    shard_of = parse_shard(args.shard) if args.shard else None
     out = Path(args.out) if args.out else Path("results") / (args.name or spec.label) / args.dataset
     spec, backend_line = resolve_backend(spec)
     if backend_line:
         print(f"{backend_line}, precision {args.precision}", flush=True)
     with _sigterm_exits(out):
-        summary = evaluate(
+        result = run_benchmark(
             sequences,
             spec,
             out,
             dataset=args.dataset,
+            root=root,
+            split=split,
+            shard_of=shard_of,
+            name=args.name,
+            backend=backend_line,
             workers=args.workers,
             threads=threads,
             integer=args.int_results,
@@ -191,47 +191,5 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             isolate=args.isolate,
         )
-    record = {
-        "command": "bdtrack eval",
-        "dataset": args.dataset,
-        "root": str(root),
-        "split": split,
-        "shard": args.shard,
-        "tracker_spec": to_dict(spec),
-        "backend": backend_line,
-        "int_results": args.int_results,
-        "workers": args.workers,
-        "threads": threads,
-        "isolate": args.isolate,
-        "environment": environment_info(),
-        **summary.as_dict(),
-    }
-    if spec.kind == "bdtrack":
-        record.update(network_record(spec))  # exit policy, model config, weights fingerprint for analyze
-    atomic_write_text(out / f"eval_run{suffix}.json", json.dumps(record, indent=2, default=str) + "\n")
-
-    print(
-        f"{args.name or spec.label} on {args.dataset}{' shard ' + args.shard if args.shard else ''}: "
-        f"{len(summary.done)} sequences run, {len(summary.skipped)} skipped (already done), "
-        f"{len(summary.failed)} failed; results in {out}"
-    )
-    if summary.done:
-        line = f"  {summary.frames} frames, {summary.fps:.1f} FPS (frames / tracker time, this run)"
-        exits = [o.mean_exit for o in summary.done if o.mean_exit is not None]
-        if exits:
-            frames = [o.frames - 1 for o in summary.done if o.mean_exit is not None]
-            mean = sum(e * f for e, f in zip(exits, frames, strict=True)) / max(sum(frames), 1)
-            line += f", mean executed blocks {mean:.2f}"
-        if spec.kind == "opencv":
-            line += f", {summary.fallbacks} frames kept the last box after an OpenCV failure"
-        print(line)
-        if spec.kind == "opencv":
-            for o in summary.done:
-                if o.fallbacks:
-                    print(f"  {o.name}: {o.fallbacks} of {o.frames - 1} tracked frames fell back to the last box")
-    if summary.failed:
-        print(f"{len(summary.failed)} sequence(s) failed:")
-        for o in summary.failed:
-            print(f"  {o.name}: {o.error}")
-        return 1
-    return 0
+    print("\n".join(result.lines()))
+    return 1 if result.summary.failed else 0

@@ -2,8 +2,10 @@
 reports and plots. See ``docs/evaluation.md``.
 
 ``from bdtrack.evaluation import analyze`` scores result folders as ``bdtrack analyze`` does (a
-:class:`~bdtrack.evaluation.analysis.Report`, whose methods write the tables and plots). The names load on
-first use, so that importing one module of the package does not import the others.
+:class:`~bdtrack.evaluation.analysis.Report`, whose methods write the tables and plots), and
+``run_benchmark`` runs a tracker over a benchmark and writes its record as ``bdtrack eval`` does (a
+:class:`~bdtrack.evaluation.eval_run.BenchmarkRun`). The names load on first use, so that importing one
+module of the package does not import the others.
 
 Modules: :mod:`~bdtrack.evaluation.benchmarks` (``BENCHMARKS``), :mod:`~bdtrack.evaluation.runner`
 (``evaluate``), :mod:`~bdtrack.evaluation.peers` (``OpenCVTracker``), :mod:`~bdtrack.evaluation.metrics`
@@ -25,12 +27,15 @@ from typing import TYPE_CHECKING, Any
 _LAZY = {
     "analyze": "bdtrack.evaluation.analysis",
     "Report": "bdtrack.evaluation.analysis",
+    "run_benchmark": "bdtrack.evaluation.eval_run",
+    "BenchmarkRun": "bdtrack.evaluation.eval_run",
 }
 
-__all__ = ["Report", "analyze"]
+__all__ = ["BenchmarkRun", "Report", "analyze", "run_benchmark"]
 
 if TYPE_CHECKING:
     from bdtrack.evaluation.analysis import Report, analyze
+    from bdtrack.evaluation.eval_run import BenchmarkRun, run_benchmark
 
 
 def __getattr__(name: str) -> Any:
