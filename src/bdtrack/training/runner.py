@@ -2,7 +2,9 @@
 
 ``train_run(cfg, run_dir, resume="auto")`` is what ``bdtrack train`` calls, in every process of a
 torchrun launch. The run folder gets ``config.yaml`` (the resolved config), ``env.json`` (package
-version, environment, command line, world size), ``metrics.jsonl``, ``tb/`` and ``checkpoints/``.
+version, environment, command line, world size), ``metrics.jsonl``, ``tb/`` and ``checkpoints/``. Its
+steps, in order: :func:`setup_run` (processes, checks, the checkpoint to resume), :func:`build_network`,
+the optimiser, :func:`resume_state`, :func:`prepare_run_dir`, the trainer and its hooks, :func:`seed_streams`.
 
 Starting points, which exclude each other on a fresh run and are ignored on resume:
 ``train.pretrained`` (ImageNet backbone, ``--pretrained``) and ``train.init_from`` (a bdtrack model or
@@ -189,6 +191,124 @@ class LoaderBatches:
         return iter(self.loader)
 
 
+@dataclass(frozen=True)
+class RunStart:
+    """Where a run starts: its processes, the torch threads to give back, and the checkpoint it resumes."""
+
+    info: dist_utils.DistInfo
+    threads_before: int
+    checkpoint_path: Path | None
+    checkpoint: dict | None
+
+
+def setup_run(cfg: RunConfig, run_dir: Path, resume: str | None) -> RunStart:
+    """Determinism, the processes, the threads; checks the settings that cannot work before anything is
+    built; finds and reads the checkpoint to resume (see :func:`train_run` for ``resume``)."""
+    tc = cfg.train
+    set_determinism(tc.deterministic)
+    info = dist_utils.init_distributed(tc.device)
+    if tc.batch_size % info.world_size:
+        raise ConfigError(f"train.batch_size={tc.batch_size} is not divisible by the {info.world_size} processes")
+    threads_before = torch.get_num_threads()
+    if tc.threads:
+        torch.set_num_threads(tc.threads)
+    autocast_dtype(tc.amp, info.device)  # fp16 without CUDA fails here, before anything is written
+    if tc.amp == "bf16" and info.device.type == "cpu" and info.is_main and not torch_cpu_bf16():
+        log.warning("train.amp=bf16: %s; use train.amp=none on this CPU", TORCH_NO_BF16)
+    if tc.pretrained and tc.init_from:
+        raise ConfigError("train.pretrained and train.init_from exclude each other: init_from has a trained backbone")
+
+    ckpt_path = resolve_resume(resume, run_dir)
+    if ckpt_path is None and resume not in ("auto",) and list_checkpoints(run_dir):
+        raise ResumeError(
+            f"run folder {str(run_dir)!r} already has checkpoints; pass --resume auto to continue "
+            "it or choose another --out"
+        )
+    ckpt = load_training_checkpoint(ckpt_path) if ckpt_path is not None else None
+    return RunStart(info, threads_before, ckpt_path, ckpt)
+
+
+def build_network(cfg: RunConfig, start: RunStart) -> BDTrackNet:
+    """The network on its device: the checkpoint's weights when resuming, else ``train.init_from`` or
+    ``train.pretrained`` (or none)."""
+    tc, info, ckpt, ckpt_path = cfg.train, start.info, start.checkpoint, start.checkpoint_path
+    # The same seed on every rank builds the same network; each rank then gets its own stream.
+    seed_everything(tc.seed)
+    net = build_model(cfg.model)
+    if ckpt is not None:
+        from bdtrack.models.checkpoint import config_from_checkpoint, load_state
+
+        config_from_checkpoint(ckpt["model_config"], ckpt_path, cfg.model)
+        load_state(net, ckpt["state_dict"], ckpt_path, strict=True)
+        if tc.pretrained or tc.init_from:
+            log.info("resuming from %s: train.pretrained / train.init_from are not applied", ckpt_path)
+    elif tc.init_from:
+        load_init_weights(net, tc.init_from)
+    elif tc.pretrained:
+        load_pretrained(net, tc.pretrained)
+    if info.distributed and tc.sync_bn:
+        dist_utils.convert_sync_batchnorm(net, info.device)
+    net.to(info.device)
+    if tc.compile:
+        compile_network(net)
+    return net
+
+
+def resume_state(
+    cfg: RunConfig,
+    start: RunStart,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    scaler: torch.amp.GradScaler,
+) -> tuple[int, int, int]:
+    """Loads the checkpoint's optimiser, schedule and scaler states; returns (epoch, step in epoch, global
+    step) where the run starts (zeros for a fresh run)."""
+    ckpt, ckpt_path = start.checkpoint, start.checkpoint_path
+    if ckpt is None:
+        return 0, 0, 0
+    optimizer.load_state_dict(ckpt["optimizer"])
+    scheduler.load_state_dict(ckpt["scheduler"])
+    if ckpt.get("scaler") and scaler.is_enabled():
+        scaler.load_state_dict(ckpt["scaler"])
+    epoch, step_in_epoch, global_step = ckpt["epoch"], ckpt["step_in_epoch"], ckpt["global_step"]
+    diffs = config_differences(ckpt.get("run_config", {}), to_dict(cfg))
+    if diffs:
+        log.warning("resuming with a config that differs from the checkpoint's: %s", "; ".join(diffs))
+    log.info("resuming %s at epoch %d step %d (global step %d)", ckpt_path, epoch, step_in_epoch, global_step)
+    return epoch, step_in_epoch, global_step
+
+
+def prepare_run_dir(run_dir: Path, cfg: RunConfig, start: RunStart, global_step: int) -> None:
+    """On the main process: removes the temporaries of interrupted writes, writes the run files and drops the
+    metric records of steps that run again."""
+    # A kill during a write leaves its temporary file (a checkpoint's is tens of MB): none is in use now.
+    stale = [*remove_temporaries(run_dir), *remove_temporaries(run_dir / CHECKPOINT_DIR)]
+    if stale:
+        log.info("removed %d temporary files of interrupted writes: %s", len(stale), [p.name for p in stale])
+    write_run_files(run_dir, cfg, start.info, start.checkpoint_path)
+    # Records after the checkpoint are of steps that run again; with no checkpoint, all of them.
+    dropped = truncate_metrics(run_dir, global_step if start.checkpoint is not None else -1)
+    if dropped:
+        log.info("dropped %d metric records written after the checkpoint the run starts from", dropped)
+
+
+def seed_streams(cfg: RunConfig, start: RunStart, global_step: int) -> None:
+    """The global generators of this rank: the checkpoint's states when it has one per process, else seeded
+    from the seed, the position and the rank."""
+    tc, info = cfg.train, start.info
+    if start.checkpoint is not None:
+        states = start.checkpoint["rng"]
+        if len(states) == info.world_size:
+            restore_rng(states[info.rank])
+        else:
+            log.warning(
+                "checkpoint has RNG states of %d processes, this run has %d: reseeding", len(states), info.world_size
+            )
+            seed_everything(tc.seed + 1_000 * global_step + info.rank)
+    else:
+        seed_everything(tc.seed + info.rank)
+
+
 def train_run(
     cfg: RunConfig,
     run_dir: str | Path,
@@ -210,109 +330,40 @@ def train_run(
     """
     tc = cfg.train
     run_dir = Path(run_dir)
-    set_determinism(tc.deterministic)
-    info = dist_utils.init_distributed(tc.device)
-    if tc.batch_size % info.world_size:
-        raise ConfigError(f"train.batch_size={tc.batch_size} is not divisible by the {info.world_size} processes")
-    threads_before = torch.get_num_threads()
-    if tc.threads:
-        torch.set_num_threads(tc.threads)
-    autocast_dtype(tc.amp, info.device)  # fp16 without CUDA fails here, before anything is written
-    if tc.amp == "bf16" and info.device.type == "cpu" and info.is_main and not torch_cpu_bf16():
-        log.warning("train.amp=bf16: %s; use train.amp=none on this CPU", TORCH_NO_BF16)
-    if tc.pretrained and tc.init_from:
-        raise ConfigError("train.pretrained and train.init_from exclude each other: init_from has a trained backbone")
-
-    ckpt_path = resolve_resume(resume, run_dir)
-    if ckpt_path is None and resume not in ("auto",) and list_checkpoints(run_dir):
-        raise ResumeError(
-            f"run folder {str(run_dir)!r} already has checkpoints; pass --resume auto to continue "
-            "it or choose another --out"
-        )
-    ckpt = load_training_checkpoint(ckpt_path) if ckpt_path is not None else None
-
-    # The same seed on every rank builds the same network; each rank then gets its own stream.
-    seed_everything(tc.seed)
-    net = build_model(cfg.model)
-    if ckpt is not None:
-        from bdtrack.models.checkpoint import config_from_checkpoint, load_state
-
-        config_from_checkpoint(ckpt["model_config"], ckpt_path, cfg.model)
-        load_state(net, ckpt["state_dict"], ckpt_path, strict=True)
-        if tc.pretrained or tc.init_from:
-            log.info("resuming from %s: train.pretrained / train.init_from are not applied", ckpt_path)
-    elif tc.init_from:
-        load_init_weights(net, tc.init_from)
-    elif tc.pretrained:
-        load_pretrained(net, tc.pretrained)
-    if info.distributed and tc.sync_bn:
-        dist_utils.convert_sync_batchnorm(net, info.device)
-    net.to(info.device)
-    if tc.compile:
-        compile_network(net)
+    start = setup_run(cfg, run_dir, resume)
+    info = start.info
+    net = build_network(cfg, start)
     model = dist_utils.wrap_ddp(TrainingModel(net), info, find_unused_parameters=cfg.model.deem)
     optimizer = build_optimizer(net, tc)
     scheduler = build_scheduler(optimizer, tc)
     scaler = build_scaler(tc.amp, info.device)
-
-    epoch = step_in_epoch = global_step = 0
-    if ckpt is not None:
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        if ckpt.get("scaler") and scaler.is_enabled():
-            scaler.load_state_dict(ckpt["scaler"])
-        epoch, step_in_epoch, global_step = ckpt["epoch"], ckpt["step_in_epoch"], ckpt["global_step"]
-        diffs = config_differences(ckpt.get("run_config", {}), to_dict(cfg))
-        if diffs:
-            log.warning("resuming with a config that differs from the checkpoint's: %s", "; ".join(diffs))
-        log.info("resuming %s at epoch %d step %d (global step %d)", ckpt_path, epoch, step_in_epoch, global_step)
-
+    epoch, step_in_epoch, global_step = resume_state(cfg, start, optimizer, scheduler, scaler)
     if info.is_main:
-        # A kill during a write leaves its temporary file (a checkpoint's is tens of MB): none is in use now.
-        stale = [*remove_temporaries(run_dir), *remove_temporaries(run_dir / CHECKPOINT_DIR)]
-        if stale:
-            log.info("removed %d temporary files of interrupted writes: %s", len(stale), [p.name for p in stale])
-        write_run_files(run_dir, cfg, info, ckpt_path)
-        # Records after the checkpoint are of steps that run again; with no checkpoint, all of them.
-        dropped = truncate_metrics(run_dir, global_step if ckpt is not None else -1)
-        if dropped:
-            log.info("dropped %d metric records written after the checkpoint the run starts from", dropped)
+        prepare_run_dir(run_dir, cfg, start, global_step)
     dist_utils.barrier()
 
     actor = BDTrackActor(
         tc, cfg.model, world_size=info.world_size, reduce_sum=dist_utils.all_reduce_sum, rank=info.rank
     )
-    hooks: list[HookBase] = [
-        MetricsHook(run_dir, tc.log_every_steps, tc.tensorboard, tc.progress),
-        CheckpointHook(
-            run_dir, tc.checkpoint_every_epochs, tc.checkpoint_every_steps, tc.keep_last, tc.keep_every_epochs
-        ),
-        *extra_hooks,
-    ]
+    metrics = MetricsHook(run_dir, tc.log_every_steps, tc.tensorboard, tc.progress)
+    ckpt_hook = CheckpointHook(
+        run_dir, tc.checkpoint_every_epochs, tc.checkpoint_every_steps, tc.keep_last, tc.keep_every_epochs
+    )
+    hooks: list[HookBase] = [metrics, ckpt_hook, *extra_hooks]
     source = batches if batches is not None else LoaderBatches(cfg, info, roots)
     trainer = Trainer(cfg, net, model, actor, optimizer, scheduler, scaler, source, info, hooks)
     trainer.epoch, trainer.step_in_epoch, trainer.global_step = epoch, step_in_epoch, global_step
-
-    # RNG states last: everything above may have drawn from the global generators.
-    if ckpt is not None:
-        states = ckpt["rng"]
-        if len(states) == info.world_size:
-            restore_rng(states[info.rank])
-        else:
-            log.warning(
-                "checkpoint has RNG states of %d processes, this run has %d: reseeding", len(states), info.world_size
-            )
-            seed_everything(tc.seed + 1_000 * global_step + info.rank)
-    else:
-        seed_everything(tc.seed + info.rank)
+    seed_streams(cfg, start, global_step)  # last: everything above may have drawn from the global generators
 
     try:
         trainer.train()
     finally:
-        torch.set_num_threads(threads_before)
-    ckpt_hook = hooks[1]
-    assert isinstance(ckpt_hook, CheckpointHook)
+        torch.set_num_threads(start.threads_before)
     last = ckpt_hook.last_saved or (latest_checkpoint(run_dir) if info.is_main else None)
     return RunResult(
-        run_dir=run_dir, checkpoint=last, epoch=trainer.epoch, global_step=trainer.global_step, resumed_from=ckpt_path
+        run_dir=run_dir,
+        checkpoint=last,
+        epoch=trainer.epoch,
+        global_step=trainer.global_step,
+        resumed_from=start.checkpoint_path,
     )
