@@ -1,0 +1,68 @@
+"""The generator's output frozen: fixed seeds give the same plans, frames and geometry, byte for byte, as the
+code recorded in the hashes below (written by ``sample_scene`` and ``render`` before they were split into
+steps; a change that reorders a random draw changes them). The cases cover roads, look-alikes, bystanders,
+scattered trees, full and partial occlusions, a bridge and the long split's occlusions. The frame hashes
+are of the JPEG bytes (recorded with OpenCV 5.1.0 and NumPy 2.4.6; other versions may encode differently)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+
+import numpy as np
+import pytest
+
+from bdtrack.data.synth.render import render
+from bdtrack.data.synth.scene import sample_scene, sequence_name, sequence_rng
+from bdtrack.data.synth.writer import SynthSettings
+
+# (split, index, size, frames): (plan, JPEG frames, geometry, target alpha) hashes
+FROZEN = {
+    ("test", 16, (160, 96), 40): ("e3900870861e6729", "4736af6bfd27db5f", "1a9cda71175faf4b", "38331fea4e1bf3b7"),
+    ("test", 6, (160, 96), 40): ("b36c6c6f2a619828", "1135ea3d6c539aae", "61e4c2ed891a99a0", "c01922fd9ce08716"),
+    ("test", 1, (320, 180), 30): ("834d79f305fff8ce", "f925b09e7f507eba", "50f1537b564f8725", "b5107b7f83440ca7"),
+    ("test", 9, (320, 180), 30): ("d9b553f135d1193a", "5942e005a4557f8f", "5a33879ba09b1c9b", "2338fc02463e7c31"),
+    ("long", 0, (160, 96), 500): ("3b43fdd452badcd5", "3346522cf10c8bdd", "ce35716bc49c6e02", "5e4cb5d7136230cf"),
+}
+
+
+def _feed(h, obj) -> None:
+    """Every field, array (dtype, shape and bytes), key and value of ``obj``, in order."""
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            h.update(f.name.encode())
+            _feed(h, getattr(obj, f.name))
+    elif isinstance(obj, np.ndarray):
+        h.update(str((obj.dtype, obj.shape)).encode())
+        h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            h.update(repr(k).encode())
+            _feed(h, v)
+    elif isinstance(obj, (list, tuple)):
+        h.update(b"[%d" % len(obj))
+        for v in obj:
+            _feed(h, v)
+    elif isinstance(obj, bytes):
+        h.update(obj)
+    else:
+        h.update(repr(obj).encode())
+
+
+def digest(obj) -> str:
+    h = hashlib.sha256()
+    _feed(h, obj)
+    return h.hexdigest()[:16]
+
+
+def digests(split: str, index: int, size: tuple[int, int], frames: int) -> tuple[str, str, str, str]:
+    settings = SynthSettings(split, 7, size, frames)
+    rng = sequence_rng(settings.seed, split, index)
+    plan = sample_scene(rng, settings.pool(), sequence_name(split, index), size, frames, long=split == "long")
+    rendered = render(plan, int(rng.integers(2**62)), keep_target_alpha=True)
+    return digest(plan), digest(rendered.jpeg), digest(rendered.geometry), digest(rendered.target_alpha)
+
+
+@pytest.mark.parametrize("case", list(FROZEN), ids=lambda c: f"{c[0]}{c[1]}_{c[2][0]}x{c[2][1]}_{c[3]}")
+def test_a_fixed_seed_gives_the_recorded_plan_frames_and_geometry(case):
+    assert digests(*case) == FROZEN[case]
