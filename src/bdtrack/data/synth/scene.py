@@ -401,30 +401,102 @@ def sample_scene(
 
     ``long`` (the long split): at least three full occlusions (one per ``LONG_FRAMES_PER_OCCLUSION``
     frames) and two out-of-view exits (one per ``LONG_FRAMES_PER_EXIT``) with re-entries elsewhere.
+
+    The steps draw from ``rng`` in this order: the flight (:func:`sample_flight`), the ground, the
+    look-alikes, the bystanders, the occluders (scattered trees, then the planned occlusions), their
+    shadows, the lighting and exposure, the sensor noise and the JPEG quality.
     """
     width = size[0]
     n = int(frames)
     drawn = sample_flight(rng, pool, size, frames, long)
-    flags, intr, scale0 = drawn.flags, drawn.intrinsics, drawn.scale0
-    source, image, crop = drawn.source, drawn.image, drawn.crop
-    long_px, aspect, shape, sprite_long = drawn.long_px, drawn.aspect, drawn.shape, drawn.sprite_long
-    base, speed, heading0, path, camera = drawn.base_speed, drawn.speed, drawn.heading0, drawn.path, drawn.camera
-    px = _target_scale(width)
-    sprite = cut_out(image, crop, (sprite_long, sprite_long / aspect), shape, drawn.feather, source.name)
-    homs = camera.homographies(intr)
+    intr, path = drawn.intrinsics, drawn.path
+    sprite = cut_out(
+        drawn.image,
+        drawn.crop,
+        (drawn.sprite_long, drawn.sprite_long / drawn.aspect),
+        drawn.shape,
+        drawn.feather,
+        drawn.source.name,
+    )
+    homs = drawn.camera.homographies(intr)
     s_target = local_scale(homs[0], path.centre[0])
-    target = Actor(sprite, path, (long_px / s_target) / sprite_long, "target")
-    t_len = long_px / s_target  # target length in world units
-    t_wid = t_len / aspect
+    target = Actor(sprite, path, (drawn.long_px / s_target) / drawn.sprite_long, "target")
+    t_len = drawn.long_px / s_target  # target length in world units
+    t_wid = t_len / drawn.aspect
 
     # The ground must cover every frame's footprint.
     corners = np.concatenate([ground_footprint(h, intr) for h in homs])
     margin = 48.0
     extent = (*(corners.min(axis=0) - margin), *(corners.max(axis=0) + margin))
-    photos_other = [p for p in pool.photos if p.name != source.name] or list(pool.photos)
+    photos_other = [p for p in pool.photos if p.name != drawn.source.name] or list(pool.photos)
 
+    ground = _sample_ground(rng, pool, drawn, extent, photos_other, t_wid, n)
+    distractors = _sample_distractors(rng, drawn, target, t_len, t_wid, n) if drawn.flags["distractors"] else []
+    bystanders = _sample_bystanders(rng, drawn, photos_other, _target_scale(width), n)
+    # Occluders: scattered trees, plus planned occlusions of the target's path.
+    occlusions = _Occlusions(rng, pool, drawn, n, t_len, t_wid, long)
+    occluders = occlusions.scattered_trees(extent)
+    events = [
+        *(occlusions.full() if drawn.flags["full_occlusion"] else []),
+        *(occlusions.partial() if drawn.flags["partial_occlusion"] else []),
+        *(occlusions.bridge() if drawn.flags["bridge"] else []),
+    ]
+    occluders += [actor for actor, _ in events]
+    planned = [event for _, event in events]
+    _bake_occluder_shadows(rng, ground, occluders)
+
+    lighting = _plan_lighting(rng, n, drawn.flags, path.centre, intr.width / drawn.scale0)
+    e0 = rng.uniform(0.7, 1.0) if drawn.flags["long_exposure"] else rng.uniform(0.08, 0.45)
+    exposure = np.clip(e0 / np.sqrt(lighting.gain), 0.03, 1.0)
+
+    info = {
+        "flags": drawn.flags,
+        "target": {
+            "source": drawn.source.name,
+            "crop": list(drawn.crop),
+            "shape": drawn.shape,
+            "long_px": round(drawn.long_px, 2),
+            "aspect": round(drawn.aspect, 3),
+        },
+        "distractor_sources": sorted({d.sprite.source for d in distractors}),
+        "bystander_sources": sorted({b.sprite.source for b in bystanders}),
+        "ground_sources": ground.sources,
+        "planned_occlusions": [[kind, int(t)] for kind, t in planned],
+        "hfov_deg": round(math.degrees(2 * math.atan(width / 2 / intr.focal)), 2),
+        "scale0": round(drawn.scale0, 4),
+        "exposure0": round(float(e0), 3),
+    }
+    return ScenePlan(
+        name=name,
+        intrinsics=intr,
+        camera=drawn.camera,
+        ground=ground,
+        target=target,
+        distractors=distractors,
+        bystanders=bystanders,
+        occluders=occluders,
+        lighting=lighting,
+        exposure=exposure,
+        noise_sigma=rng.uniform(1.0, 4.5),
+        jpeg_quality=int(rng.integers(60, 96)),
+        info=info,
+    )
+
+
+def _sample_ground(
+    rng: np.random.Generator,
+    pool: SourcePool,
+    drawn: TargetFlight,
+    extent: tuple[float, float, float, float],
+    photos_other: list[ImageSource],
+    t_wid: float,
+    n: int,
+) -> Ground:
+    """The ground mosaic over ``extent``: a road under the target's path (when planned), up to two other
+    roads, up to two photo patches."""
+    path, scale0 = drawn.path, drawn.scale0
     roads = []
-    if flags["road"]:
+    if drawn.flags["road"]:
         step = max(1, n // 30)
         pts = path.centre[::step]
         ext = 3000.0
@@ -445,47 +517,61 @@ def sample_scene(
         side = rng.uniform(50, 160) / scale0
         centre = (rng.uniform(extent[0], extent[2]), rng.uniform(extent[1], extent[3]))
         patches.append(Patch(src, pc, centre, (side, side * pc[3] / pc[2]), rng.uniform(0, math.pi)))
-    ground = build_ground(rng, pool.textures, extent, roads, patches, scale0)
+    return build_ground(rng, pool.textures, extent, roads, patches, scale0)
 
-    # Look-alikes: the same photo, recoloured, rescaled, or a neighbouring crop.
+
+def _sample_distractors(
+    rng: np.random.Generator, drawn: TargetFlight, target: Actor, t_len: float, t_wid: float, n: int
+) -> list[Actor]:
+    """One to four look-alikes: the same photo, recoloured, rescaled, or a neighbouring crop; in a convoy
+    on the target's road or wandering beside it."""
+    image, path, aspect = drawn.image, drawn.path, drawn.aspect
     distractors: list[Actor] = []
-    if flags["distractors"]:
-        for _ in range(int(rng.integers(1, 5))):
-            x, y, w, h = crop
-            if rng.random() < 0.5 and image.shape[2] != 4:
-                dx, dy = (rng.uniform(-1, 1, 2) * np.array([w, h]) * 0.6).astype(int)
-                x = int(np.clip(x + dx, 0, image.shape[1] - w))
-                y = int(np.clip(y + dy, 0, image.shape[0] - h))
-            look = image.copy()
-            look[..., :3] = recolour(
-                np.ascontiguousarray(image[..., :3]),
-                rng.uniform(-35, 35),
-                rng.uniform(0.7, 1.3),
-                rng.uniform(0.75, 1.25),
-            )
-            spr = cut_out(
-                look, (x, y, w, h), (sprite_long, sprite_long / aspect), shape, rng.uniform(1.0, 2.5), source.name
-            )
-            lag = int(rng.integers(8, 40))
-            side = float(rng.choice([-1, 1])) * rng.uniform(1.2, 3.5) * t_wid * 2
-            normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], axis=1)
-            if flags["road"] and rng.random() < 0.6:
-                # A convoy on the same road, ahead or behind.
-                idx = np.clip(np.arange(n) + (lag if rng.random() < 0.5 else -lag), 0, n - 1)
-                centre = path.centre[idx] + normal[idx] * rng.uniform(-0.3, 0.3) * t_wid
-                if idx[0] == 0:
-                    centre = (
-                        centre
-                        - (lag + 2) * base * np.array([math.cos(heading0), math.sin(heading0)]) * (idx == 0)[:, None]
-                    )
-            else:
-                wander = np.stack([smooth_noise(rng, n, 1, max(2, n / 60))[0] - 0.5 for _ in range(2)], axis=1)
-                centre = path.centre + normal * side + wander * rng.uniform(2.0, 6.0) * t_len
-            heading = _heading_of(centre, float(path.heading[0]))
-            distractors.append(
-                Actor(spr, GroundPath(centre, heading), target.scale * rng.uniform(0.8, 1.25), "distractor")
-            )
+    for _ in range(int(rng.integers(1, 5))):
+        x, y, w, h = drawn.crop
+        if rng.random() < 0.5 and image.shape[2] != 4:
+            dx, dy = (rng.uniform(-1, 1, 2) * np.array([w, h]) * 0.6).astype(int)
+            x = int(np.clip(x + dx, 0, image.shape[1] - w))
+            y = int(np.clip(y + dy, 0, image.shape[0] - h))
+        look = image.copy()
+        look[..., :3] = recolour(
+            np.ascontiguousarray(image[..., :3]),
+            rng.uniform(-35, 35),
+            rng.uniform(0.7, 1.3),
+            rng.uniform(0.75, 1.25),
+        )
+        spr = cut_out(
+            look,
+            (x, y, w, h),
+            (drawn.sprite_long, drawn.sprite_long / aspect),
+            drawn.shape,
+            rng.uniform(1.0, 2.5),
+            drawn.source.name,
+        )
+        lag = int(rng.integers(8, 40))
+        side = float(rng.choice([-1, 1])) * rng.uniform(1.2, 3.5) * t_wid * 2
+        normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], axis=1)
+        if drawn.flags["road"] and rng.random() < 0.6:
+            # A convoy on the same road, ahead or behind.
+            idx = np.clip(np.arange(n) + (lag if rng.random() < 0.5 else -lag), 0, n - 1)
+            centre = path.centre[idx] + normal[idx] * rng.uniform(-0.3, 0.3) * t_wid
+            if idx[0] == 0:
+                back = (lag + 2) * drawn.base_speed * np.array([math.cos(drawn.heading0), math.sin(drawn.heading0)])
+                centre = centre - back * (idx == 0)[:, None]
+        else:
+            wander = np.stack([smooth_noise(rng, n, 1, max(2, n / 60))[0] - 0.5 for _ in range(2)], axis=1)
+            centre = path.centre + normal * side + wander * rng.uniform(2.0, 6.0) * t_len
+        heading = _heading_of(centre, float(path.heading[0]))
+        distractors.append(Actor(spr, GroundPath(centre, heading), target.scale * rng.uniform(0.8, 1.25), "distractor"))
+    return distractors
 
+
+def _sample_bystanders(
+    rng: np.random.Generator, drawn: TargetFlight, photos_other: list[ImageSource], px: float, n: int
+) -> list[Actor]:
+    """Up to three other moving objects cut from other photos of the split, walking near the target's path;
+    ``px`` scales their sizes with the frame width."""
+    path, scale0, width = drawn.path, drawn.scale0, drawn.intrinsics.width
     bystanders: list[Actor] = []
     for _ in range(int(rng.integers(0, 4))):
         src = photos_other[int(rng.integers(len(photos_other)))]
@@ -501,102 +587,135 @@ def sample_scene(
             rng.uniform(1, 2.5),
             src.name,
         )
-        start = path.centre[int(rng.integers(n))] + rng.normal(0, 1.0, 2) * intr.width / scale0 * 0.4
+        start = path.centre[int(rng.integers(n))] + rng.normal(0, 1.0, 2) * width / scale0 * 0.4
         sp = speed_profile(rng, n, _log_uniform(rng, 0.2, 3.0) / scale0, ())
         bpath = walk(rng, start, rng.uniform(0, 2 * math.pi), sp, rng.uniform(0.003, 0.02))
         bystanders.append(Actor(spr, bpath, (b_long / scale0) / spr.size[0], "bystander"))
+    return bystanders
 
-    # Occluders: scattered trees, plus planned occlusions of the target's path.
-    foliage = load_source(next((s for s in pool.textures if s.name == "skimage:grass"), pool.textures[0]))
-    occluders: list[Actor] = []
-    area = (extent[2] - extent[0]) * (extent[3] - extent[1])
-    early = path.centre[: min(n, 6)]
-    # No occluder may hide the target for longer than this (UAV123's full occlusions are short).
-    max_hidden = max(10, min(40, int(0.2 * n))) if not long else 90  # UAV20L's last longer
-    half_diag = 0.5 * math.hypot(t_len, t_wid)
 
-    def hidden_frames(centre: np.ndarray, half: tuple[float, float], angle: float) -> int:
+class _Occlusions:
+    """The occluders of one plan: scattered trees, then the planned full and partial occlusions and the
+    bridge, none hiding the target for more than ``max_hidden`` frames or touching it in the first frames."""
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        pool: SourcePool,
+        drawn: TargetFlight,
+        n: int,
+        t_len: float,
+        t_wid: float,
+        long: bool,
+    ) -> None:
+        self.rng, self.pool, self.path, self.speed, self.scale0 = rng, pool, drawn.path, drawn.speed, drawn.scale0
+        self.n, self.t_len, self.t_wid, self.long = n, t_len, t_wid, long
+        self.foliage = load_source(next((s for s in pool.textures if s.name == "skimage:grass"), pool.textures[0]))
+        # No occluder may hide the target for longer than this (UAV123's full occlusions are short).
+        self.max_hidden = max(10, min(40, int(0.2 * n))) if not long else 90  # UAV20L's last longer
+        self.half_diag = 0.5 * math.hypot(t_len, t_wid)
+        self.first_event = max(6, int(0.15 * n))
+
+    def hidden_frames(self, centre: np.ndarray, half: tuple[float, float], angle: float) -> int:
         """Frames in which the target's centre lies inside the occluder's (half-length, half-width) box;
         a large number when the occluder would touch the target in the first frames (the tracker's
         initialisation frame must show the whole target)."""
         c, s_ = math.cos(angle), math.sin(angle)
-        rel = path.centre - centre
+        rel = self.path.centre - centre
         u, v = rel @ np.array([c, s_]), rel @ np.array([-s_, c])
-        grow = half_diag * 1.2
-        start = rel[: min(n, 6)]
+        grow = self.half_diag * 1.2
+        start = rel[: min(self.n, 6)]
         if (
             (np.abs(start @ np.array([c, s_])) < half[0] + grow) & (np.abs(start @ np.array([-s_, c])) < half[1] + grow)
         ).any():
             return 1 << 30
         return int(((np.abs(u) < half[0]) & (np.abs(v) < half[1])).sum())
 
-    for _ in range(int(min(40, rng.uniform(0, 3) * area / 1e6))):
-        radius = rng.uniform(0.6, 2.0) * t_len + rng.uniform(8, 30) / scale0
-        c = np.array([rng.uniform(extent[0], extent[2]), rng.uniform(extent[1], extent[3])])
-        if np.min(np.linalg.norm(early - c, axis=1)) < radius * 1.4 + t_len:
-            continue
-        if hidden_frames(c, (radius * 0.8, radius * 0.8), 0.0) > max_hidden:
-            continue
-        occluders.append(_tree(rng, foliage, c, radius, n))
-    planned = []
-    first_event = max(6, int(0.15 * n))
-
-    def event_time(fast: bool = False) -> int:
+    def event_time(self, fast: bool = False) -> int:
         """A frame for a planned occlusion; ``fast`` favours frames where the target moves quickly, which
         keeps a full occlusion short."""
-        lo = min(first_event, n - 1)
+        n, rng = self.n, self.rng
+        lo = min(self.first_event, n - 1)
         hi = max(lo + 1, n - 5)
         if not fast:
             return int(min(n - 1, rng.integers(lo, hi)))
-        w = speed[lo:hi] ** 2
+        w = self.speed[lo:hi] ** 2
         return int(min(n - 1, lo + rng.choice(len(w), p=w / w.sum())))
 
-    if flags["full_occlusion"]:
-        # The long split: one full occlusion in each of `wanted` equal parts of the sequence.
-        wanted = max(3, n // LONG_FRAMES_PER_OCCLUSION) if long else 1
+    def scattered_trees(self, extent: tuple[float, float, float, float]) -> list[Actor]:
+        """Trees over the ground, away from the target's first frames."""
+        rng, n, t_len = self.rng, self.n, self.t_len
+        trees: list[Actor] = []
+        area = (extent[2] - extent[0]) * (extent[3] - extent[1])
+        early = self.path.centre[: min(n, 6)]
+        for _ in range(int(min(40, rng.uniform(0, 3) * area / 1e6))):
+            radius = rng.uniform(0.6, 2.0) * t_len + rng.uniform(8, 30) / self.scale0
+            c = np.array([rng.uniform(extent[0], extent[2]), rng.uniform(extent[1], extent[3])])
+            if np.min(np.linalg.norm(early - c, axis=1)) < radius * 1.4 + t_len:
+                continue
+            if self.hidden_frames(c, (radius * 0.8, radius * 0.8), 0.0) > self.max_hidden:
+                continue
+            trees.append(_tree(rng, self.foliage, c, radius, n))
+        return trees
+
+    def full(self) -> list[tuple[Actor, tuple[str, int]]]:
+        """A tree that hides the whole target for a few frames; the long split one in each of ``wanted``
+        equal parts of the sequence."""
+        rng, n, speed, path, half_diag = self.rng, self.n, self.speed, self.path, self.half_diag
+        made = []
+        wanted = max(3, n // LONG_FRAMES_PER_OCCLUSION) if self.long else 1
         for part in range(wanted):
             for _ in range(10):
-                if long:
+                if self.long:
                     # Fast frames of the part, as event_time(fast=True) favours them over the sequence.
-                    lo = max(first_event, part * n // wanted)
+                    lo = max(self.first_event, part * n // wanted)
                     w = speed[lo : max(lo + 1, (part + 1) * n // wanted - 5)] ** 2
                     te = int(lo + rng.choice(len(w), p=w / w.sum()))
                 else:
-                    te = event_time(fast=True)
+                    te = self.event_time(fast=True)
                 # Sized so that the target stays fully hidden for about `hidden` frames at its speed there.
                 hidden = rng.uniform(4, 30)
-                radius = max(1.3 * half_diag, math.hypot(t_len / 2 + speed[te] * hidden / 2, t_wid / 2) * 1.1)
-                if hidden_frames(path.centre[te], (radius - half_diag * 0.5,) * 2, 0.0) <= max_hidden:
-                    occluders.append(_tree(rng, foliage, path.centre[te], radius, n))
-                    planned.append(("full", te))
+                radius = max(1.3 * half_diag, math.hypot(self.t_len / 2 + speed[te] * hidden / 2, self.t_wid / 2) * 1.1)
+                if self.hidden_frames(path.centre[te], (radius - half_diag * 0.5,) * 2, 0.0) <= self.max_hidden:
+                    made.append((_tree(rng, self.foliage, path.centre[te], radius, n), ("full", te)))
                     break
-    if flags["partial_occlusion"]:
+        return made
+
+    def partial(self) -> list[tuple[Actor, tuple[str, int]]]:
+        """A tree beside the target's path that hides part of it."""
+        rng, path, t_wid = self.rng, self.path, self.t_wid
         for _ in range(6):
-            te = event_time()
-            radius = t_len * rng.uniform(0.7, 1.4)
+            te = self.event_time()
+            radius = self.t_len * rng.uniform(0.7, 1.4)
             normal = np.array([-math.sin(path.heading[te]), math.cos(path.heading[te])])
             offset = radius + t_wid * rng.uniform(-0.45, 0.2)
             centre = path.centre[te] + normal * offset * float(rng.choice([-1, 1]))
-            if hidden_frames(centre, (radius, radius), 0.0) <= max_hidden:
-                occluders.append(_tree(rng, foliage, centre, radius, n))
-                planned.append(("partial", te))
-                break
-    if flags["bridge"]:
+            if self.hidden_frames(centre, (radius, radius), 0.0) <= self.max_hidden:
+                return [(_tree(rng, self.foliage, centre, radius, self.n), ("partial", te))]
+        return []
+
+    def bridge(self) -> list[tuple[Actor, tuple[str, int]]]:
+        """A slab across the target's path that it passes under."""
+        rng, path, t_len, textures = self.rng, self.path, self.t_len, self.pool.textures
         for _ in range(6):
-            te = event_time()
-            along = t_len * rng.uniform(1.1, 1.4) + speed[te] * rng.uniform(4, 30)
+            te = self.event_time()
+            along = t_len * rng.uniform(1.1, 1.4) + self.speed[te] * rng.uniform(4, 30)
             across = t_len * rng.uniform(3, 5)
             angle = float(path.heading[te])
-            if hidden_frames(path.centre[te], (along / 2, across / 2), angle) > max_hidden:
+            if self.hidden_frames(path.centre[te], (along / 2, across / 2), angle) > self.max_hidden:
                 continue
-            slab_src = pool.textures[int(rng.integers(len(pool.textures)))]
+            slab_src = textures[int(rng.integers(len(textures)))]
             slab_img = load_source(slab_src)
             sc = _pick_crop(rng, slab_img, along / across, (0.3, 0.6))
             px = max(along, across) / 200.0  # world units per sprite pixel: at most 200 px
             spr = slab_sprite(slab_img, sc, (along / px, across / px), slab_src.name)
-            occluders.append(Actor(spr, GroundPath.still(n, tuple(path.centre[te]), angle), px, "occluder"))
-            planned.append(("bridge", te))
-            break
+            slab = Actor(spr, GroundPath.still(self.n, tuple(path.centre[te]), angle), px, "occluder")
+            return [(slab, ("bridge", te))]
+        return []
+
+
+def _bake_occluder_shadows(rng: np.random.Generator, ground: Ground, occluders: list[Actor]) -> None:
+    """Every occluder's shadow, cast by one sun, baked into the ground."""
     sun = rng.uniform(0, 2 * math.pi)
     shadow_len = rng.uniform(0.15, 0.5)
     shadows = []
@@ -605,43 +724,6 @@ def sample_scene(
         m[:2, 2] += shadow_len * occ.radius * np.array([math.cos(sun), math.sin(sun)])
         shadows.append((m, occ.sprite.levels[0][..., 3]))
     bake_shadows(ground, shadows, rng.uniform(0.25, 0.5))
-
-    lighting = _plan_lighting(rng, n, flags, path.centre, intr.width / scale0)
-    e0 = rng.uniform(0.7, 1.0) if flags["long_exposure"] else rng.uniform(0.08, 0.45)
-    exposure = np.clip(e0 / np.sqrt(lighting.gain), 0.03, 1.0)
-
-    info = {
-        "flags": flags,
-        "target": {
-            "source": source.name,
-            "crop": list(crop),
-            "shape": shape,
-            "long_px": round(long_px, 2),
-            "aspect": round(aspect, 3),
-        },
-        "distractor_sources": sorted({d.sprite.source for d in distractors}),
-        "bystander_sources": sorted({b.sprite.source for b in bystanders}),
-        "ground_sources": ground.sources,
-        "planned_occlusions": [[kind, int(t)] for kind, t in planned],
-        "hfov_deg": round(math.degrees(2 * math.atan(width / 2 / intr.focal)), 2),
-        "scale0": round(scale0, 4),
-        "exposure0": round(float(e0), 3),
-    }
-    return ScenePlan(
-        name=name,
-        intrinsics=intr,
-        camera=camera,
-        ground=ground,
-        target=target,
-        distractors=distractors,
-        bystanders=bystanders,
-        occluders=occluders,
-        lighting=lighting,
-        exposure=exposure,
-        noise_sigma=rng.uniform(1.0, 4.5),
-        jpeg_quality=int(rng.integers(60, 96)),
-        info=info,
-    )
 
 
 def _tree(rng: np.random.Generator, foliage: np.ndarray, centre: np.ndarray, radius: float, frames: int) -> Actor:
