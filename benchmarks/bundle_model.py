@@ -27,14 +27,25 @@ def _stage(run: Path) -> tuple[str, dict]:
     return config.read_text(), json.loads(env.read_text())
 
 
-def _check_chain(runs: list[Path], configs: list[str]) -> None:
-    """Each later stage must have started from a checkpoint of the stage before it."""
+def _check_chain(runs: list[Path], configs: list[str]) -> list[str]:
+    """Each later stage must have started from a checkpoint of the stage before it, directly or through
+    ``benchmarks/resample_model.py`` (its ``resampled_from`` metadata). Returns the resampling steps."""
     import yaml
 
+    from bdtrack.models.checkpoint import read_checkpoint
+
+    steps = []
     for prev, run, text in zip(runs, runs[1:], configs[1:], strict=False):
         init = yaml.safe_load(text)["train"].get("init_from") or ""
-        if Path(init).resolve().parent.parent != prev.resolve():
+        source = init
+        if init and Path(init).is_file():
+            meta = read_checkpoint(init)[2]
+            if "resampled_from" in meta:
+                source = meta["resampled_from"]
+                steps.append(f"{run.name} started from {init}, {source} carried to its crop sizes by resample_model.py")
+        if Path(source).resolve().parent.parent != prev.resolve():
             raise SystemExit(f"stage {run} started from {init!r}, not from a checkpoint of the stage before ({prev})")
+    return steps
 
 
 def _datasets(config_text: str) -> str:
@@ -72,11 +83,13 @@ def main() -> int:
     args = p.parse_args()
 
     stages = [_stage(run) for run in args.runs]
-    _check_chain(args.runs, [config for config, _ in stages])
+    resampled = _check_chain(args.runs, [config for config, _ in stages])
     if args.checkpoint is not None and args.checkpoint.resolve().parent.parent != args.runs[-1].resolve():
         raise SystemExit(f"--checkpoint {args.checkpoint} is not a checkpoint of the last stage {args.runs[-1]}")
     net, ckpt, trained = network_from_run(args.checkpoint or args.runs[-1])
     extra = {"source_checkpoint": ckpt.name, **trained}
+    if resampled:
+        extra["resampled"] = json.dumps(resampled)
     if args.drop_gates:
         import dataclasses
 
