@@ -17,10 +17,11 @@ def _shifted(image: np.ndarray, dx: float, dy: float) -> np.ndarray:
     return cv2.warpAffine(image, m, (image.shape[1], image.shape[0]), borderMode=cv2.BORDER_REFLECT)
 
 
-def test_follows_a_real_photo_moved_by_known_shifts():
+@pytest.mark.parametrize(("stride", "cell"), [(8, 9.5), (16, 19.0)])
+def test_follows_a_real_photo_moved_by_known_shifts(stride, cell):
     photo = cv2.cvtColor(skimage_data.astronaut(), cv2.COLOR_RGB2BGR)
     box = np.array([170.0, 70.0, 70.0, 80.0])  # the astronaut's head
-    tracker = CorrelationTracker()
+    tracker = CorrelationTracker(stride=stride)
     tracker.initialize(photo, box)
     rng = np.random.default_rng(0)
     dx = dy = 0.0
@@ -33,9 +34,11 @@ def test_follows_a_real_photo_moved_by_known_shifts():
         assert (w, h) == pytest.approx((70.0, 80.0))  # the baseline never changes the box size
         errors.append(np.hypot(x - (box[0] + dx), y - (box[1] + dy)))
         assert 0.0 <= result.score <= 1.0
-    # One stride-8 cell of a crop 4·sqrt(wh) = 299 px wide resized to 256 is 9.3 image px.
-    assert max(errors) < 9.5, errors
-    assert float(np.mean(errors)) < 5.0, errors
+    # One stride-8 cell of a crop 4·sqrt(wh) = 299 px wide resized to 256 is 9.3 image px (stride 16: 18.7).
+    assert max(errors) < cell, errors
+    assert float(np.mean(errors)) < cell / 2, errors
+    with pytest.raises(ValueError, match="stride=4"):
+        CorrelationTracker(stride=4)
 
 
 def test_a_peer_of_eval():

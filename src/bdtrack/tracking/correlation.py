@@ -26,11 +26,13 @@ from bdtrack.tracking.tracker import TrackResult
 
 
 class CorrelationTracker:
-    """Cross-correlation of ImageNet EfficientNet-Lite0 features (stride 8), fixed box size.
+    """Cross-correlation of ImageNet EfficientNet-Lite0 features (stride 8 or 16), fixed box size.
 
     Args:
         search_factor: Crop side over sqrt(w·h) (4, as the trackers' search region).
-        crop_size: Side the crop is resized to (256 → a 32×32 feature map).
+        crop_size: Side the crop is resized to (256 → a 32×32 feature map at stride 8).
+        stride: Feature stride of the EfficientNet-Lite0 stem: 8 (block 4, 40 channels) or 16 (block 10,
+            112 channels, what the bundled model's tokens are made of).
         hann: Multiply the response by a Hann window.
         color: Channel order of the frames: ``bgr`` (OpenCV) or ``rgb``.
         device: Torch device.
@@ -40,18 +42,24 @@ class CorrelationTracker:
         self,
         search_factor: float = 4.0,
         crop_size: int = 256,
+        stride: int = 8,
         hann: bool = True,
         color: str = "bgr",
         device: str | torch.device = "cpu",
     ) -> None:
-        if not search_factor > 0 or crop_size % 8:
-            raise ValueError(f"search_factor={search_factor} must be > 0 and crop_size={crop_size} a multiple of 8")
+        if stride not in (8, 16):
+            raise ValueError(f"stride={stride}: the EfficientNet-Lite0 stem gives features at stride 8 or 16")
+        if not search_factor > 0 or crop_size % stride:
+            raise ValueError(
+                f"search_factor={search_factor} must be > 0 and crop_size={crop_size} a multiple of {stride}"
+            )
+        self.stride = stride
         self.search_factor = search_factor
         self.crop_size = crop_size
         self.hann = hann
         self.color = color
         self.device = torch.device(device)
-        self.features = EfficientNetLiteFeatures(stride=8).eval().to(self.device)
+        self.features = EfficientNetLiteFeatures(stride=stride).eval().to(self.device)
         self.features.load_lite0()
         self.features.requires_grad_(False)
         self._mean = torch.tensor(LITE_MEAN, device=self.device).view(1, 3, 1, 1)
@@ -75,7 +83,7 @@ class CorrelationTracker:
         init = check_box(box, image.shape[:2], "init box")
         f, _, _, px = self._feature_map(image, init)
         n = f.shape[-1]
-        cells = 8.0 * px  # image pixels per feature cell
+        cells = self.stride * px  # image pixels per feature cell
         kw = max(1, min(n, round(init[2] / cells)))
         kh = max(1, min(n, round(init[3] / cells)))
         top, left = (n - kh) // 2, (n - kw) // 2
@@ -107,8 +115,8 @@ class CorrelationTracker:
         # The window centred on output cell (iy, ix) covers input cells iy − kh//2 … (padding kh//2).
         cy_cells = iy - kh // 2 + kh / 2.0 + self._offset[0]
         cx_cells = ix - kw // 2 + kw / 2.0 + self._offset[1]
-        cx = x0 + cx_cells * 8.0 * px
-        cy = y0 + cy_cells * 8.0 * px
+        cx = x0 + cx_cells * self.stride * px
+        cy = y0 + cy_cells * self.stride * px
         w, h = float(self._box[2]), float(self._box[3])
         box = clip_box(np.array([cx - w / 2, cy - h / 2, w, h]), image.shape[:2], margin=min(w, h, 10.0))
         self._box = box
