@@ -3,8 +3,8 @@
 # and its real-footage and synthetic results, from scratch. Steps: data train eval analyze (default: all).
 # Usage: benchmarks/lite0_results.sh WORK_DIR [STEP...]
 # Every step resumes or skips what is done: rerun after an interruption. Training runs at one thread.
-# Status (docs/training.md, "The hybrid chain"): stages 1-3 ran and the bundled bdtrack_lite0 is stage 3's last
-# checkpoint, shipped without exit gates (--drop-gates); the gates are the next stage (below).
+# Status (docs/training.md, "The hybrid chain"): stages 1-6 ran; the bundled bdtrack_lite0 is stage 5's epoch 1
+# (128/256 crops), chosen on the realclips val split, shipped without exit gates (--drop-gates).
 set -euo pipefail
 work=${1:?usage: $0 WORK_DIR [data|train|eval|analyze ...]}
 shift
@@ -21,6 +21,10 @@ results=$work/results
 s1=$work/runs/lite0_s1
 s2=$work/runs/lite0_s2
 s3=$work/runs/lite0_s3
+s4=$work/runs/lite0_s4
+s5=$work/runs/lite0_s5
+s6=$work/runs/lite0_s6
+train_c=$work/synth_train_real1010  # 80 train sequences (seed 1010) whose targets are photo cut-outs (--objects)
 
 for step in $steps; do
   case $step in
@@ -39,6 +43,18 @@ for step in $steps; do
     $py benchmarks/stills/build_photos.py "$work/photos" --opencv-doc "$work/opencv-doc"
     $bd data stills --out "$stills" --package-photos --photos "$work/photos/backgrounds" \
       --photos "$work/photos/opencv" --boxes-per-image 150 --seed 2
+    # Stages 4-6: photo cut-out targets over photo grounds (benchmarks/real_objects/README.md; apt-get install
+    # tuxpaint-stamps-default plasma-workspace-wallpapers mate-backgrounds).
+    export REALSYNTH_TMP=$work/realsynth REAL_OBJECTS=$work/real_objects REAL_BACKGROUNDS=$work/real_backgrounds
+    mkdir -p "$REALSYNTH_TMP"
+    $py benchmarks/real_objects/stamp_stats.py
+    $py benchmarks/real_objects/select_stamps.py > "$REALSYNTH_TMP/sel.tsv"
+    $py benchmarks/real_objects/build_objects.py
+    $py benchmarks/real_objects/build_backgrounds.py
+    $bd data synth --out "$train_c" --split train --seed 1010 --sequences 80 --frames 200 --workers 1 --no-progress \
+      --objects "$REAL_OBJECTS" --backgrounds "$REAL_BACKGROUNDS"
+    # The val split's clip (realclips --split val): opencv-doc's vtest.avi, from the tree unpacked above.
+    export BDTRACK_DEB_ROOTS=$work/opencv-doc
     ;;
   train)
     # Stage 1: full depth, every block trained (the gates wait for a later stage), 4e-4, on 80 sequences.
@@ -67,13 +83,65 @@ for step in $steps; do
     $bd train configs/synth_lite0.yaml \
       "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]" \
       data.border_prob=0.5 train.epochs=12 train.lr=1e-4 train.lr_drop_epoch=9 train.progress=false --out "$s3" "${start[@]}"
-    # Next (not run yet): the exit gates, from stage 3's last checkpoint, with deep supervision and the oracle loss:
-    #   'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle
-    #   train.deem_start_epoch=0 train.lr=1e-4 --init-from $s3/checkpoints/ckpt_0012_000000.pt; then bdtrack calibrate.
-    $py benchmarks/bundle_model.py "$s1" "$s2" "$s3" --drop-gates --out "$work/bdtrack_lite0.safetensors"
+    # Session 7: checkpoints chosen on real validation footage (realclips --split val), and the paper's crop
+    # sizes. Stages 4-6 branch from stage 2's epoch 4 (stage 3 made the previous bundle). Each ran until it
+    # was stopped; every epoch is kept for the choice.
+    # Stage 4: two thirds still pairs, the synthetic sequences with photo cut-out targets added, every depth
+    # 7-12 deep-supervised and the exit gates trained on the oracle target; 2e-4. Stopped after epoch 3.
+    if [ ! -f "$s4/checkpoints/ckpt_0003_000000.pt" ]; then
+      start=(--init-from "$s2/checkpoints/ckpt_0004_000000.pt")
+      [ -d "$s4/checkpoints" ] && start=(--resume auto)
+      echo "stage 4: stop it once $s4/checkpoints/ckpt_0003_000000.pt exists, then rerun 'train'"
+      $bd train configs/synth_lite0.yaml \
+        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c}, {name: coco, root: $stills, split: train2017, weight: 6.0}]" \
+        data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+        'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle \
+        train.deem_start_epoch=0 train.progress=false --out "$s4" "${start[@]}"
+    fi
+    # Stage 5: 128/256 crops (8x8 + 16x16 tokens), from stage 4's epoch 3 carried to these sizes; full depth,
+    # no deep supervision (a 256 crop costs about four times a 128 one). Stopped after epoch 2.
+    if [ ! -f "$s5/checkpoints/ckpt_0002_000000.pt" ]; then
+      init=$work/runs/s4e3_256.safetensors
+      [ -f "$init" ] || $py benchmarks/resample_model.py "$s4/checkpoints/ckpt_0003_000000.pt" \
+        --template-size 128 --search-size 256 --out "$init"
+      start=(--init-from "$init")
+      [ -d "$s5/checkpoints" ] && start=(--resume auto)
+      echo "stage 5: stop it once $s5/checkpoints/ckpt_0002_000000.pt exists, then rerun 'train'"
+      $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
+        data.search_size=256 \
+        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0}]" \
+        data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+        train.checkpoint_every_steps=10 train.progress=false --out "$s5" "${start[@]}"
+    fi
+    # Stage 6: stage 5's epoch 2 with the still pairs' size losses off (data.datasets[i].size_loss=false).
+    # Stopped after epoch 4; it did not beat stage 5 on the val split (docs/training.md).
+    if [ ! -f "$s6/checkpoints/ckpt_0004_000000.pt" ]; then
+      start=(--init-from "$s5/checkpoints/ckpt_0002_000000.pt")
+      [ -d "$s6/checkpoints" ] && start=(--resume auto)
+      echo "stage 6: stop it once $s6/checkpoints/ckpt_0004_000000.pt exists, then rerun 'train'"
+      $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
+        data.search_size=256 \
+        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 4.0, size_loss: false}]" \
+        data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+        train.checkpoint_every_steps=10 train.progress=false --out "$s6" "${start[@]}"
+    fi
+    # The bundle: stage 5's epoch 1, the best of stages 4-6 on the val split (docs/training.md); the gates were
+    # trained at 64/128 only, so they are dropped (full depth).
+    $py benchmarks/bundle_model.py "$s1" "$s2" "$s4" "$s5" --checkpoint "$s5/checkpoints/ckpt_0001_000000.pt" \
+      --drop-gates --out "$work/bdtrack_lite0.safetensors"
     ;;
   eval)
     w=$work/bdtrack_lite0.safetensors
+    export BDTRACK_DEB_ROOTS=$work/opencv-doc
+    # The val split: the bundle with the default tracker and with the size held (what val preferred), and peers.
+    $bd eval --dataset realclips --split val --root "$real_root" --weights "$w" --exit-policy full --threads 1 \
+      --out "$results/val/lite0_full/realclips" --no-progress
+    $bd eval --dataset realclips --split val --root "$real_root" --weights "$w" --exit-policy full --threads 1 \
+      -o size_lr=0 -o redetect=false --out "$results/val/lite0_fixed_size/realclips" --no-progress
+    for t in correlation opencv:csrt opencv:kcf; do
+      $bd eval --dataset realclips --split val --root "$real_root" --tracker $t --threads 1 \
+        --out "$results/val/${t#opencv:}/realclips" --no-progress
+    done
     for policy in dynamic full; do
       $bd eval --dataset realclips --split all --root "$real_root" --weights "$w" --exit-policy $policy \
         --threads 1 --out "$results/real/lite0_$policy/realclips" --no-progress
@@ -89,6 +157,8 @@ for step in $steps; do
     ;;
   analyze)
     $bd analyze "$results/real" --dataset realclips --root "$real_root" --split real --out "$work/analysis_real"
+    BDTRACK_DEB_ROOTS=$work/opencv-doc $bd analyze "$results/val" --dataset realclips --root "$real_root" --split val \
+      --out "$work/analysis_val"
     $bd analyze "$results/synth" --dataset uav123 --root "$test_root" --out "$work/analysis_synth"
     ;;
   *) echo "unknown step $step" >&2; exit 2 ;;
