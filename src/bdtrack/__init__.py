@@ -7,10 +7,10 @@ a benchmark as ``bdtrack eval`` does. The names load on first use, so that ``imp
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from bdtrack._version import __version__
+from bdtrack.utils.lazy import lazy_exports
 
 # name → module that defines it
 _LAZY = {
@@ -31,13 +31,4 @@ if TYPE_CHECKING:
     from bdtrack.tracking.tracker import Tracker, TrackResult
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'bdtrack' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_exports("bdtrack", _LAZY, globals())

@@ -20,8 +20,9 @@ and speed, the comparison with fixed depth), :mod:`~bdtrack.evaluation.bootstrap
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from bdtrack.utils.lazy import lazy_exports
 
 # name → module that defines it
 _LAZY = {
@@ -38,13 +39,4 @@ if TYPE_CHECKING:
     from bdtrack.evaluation.eval_run import BenchmarkRun, run_benchmark
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'bdtrack.evaluation' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_exports("bdtrack.evaluation", _LAZY, globals())
