@@ -197,7 +197,8 @@ def test_mbrv_at_the_rule_depth_with_deep_supervision() -> None:
     with torch.no_grad():  # about half the samples exit at the first gate, the others at the second
         fc = net.exit_gates["2"].fc
         fc.weight.normal_(0, 20.0)
-        logits = fc(net.stem(inputs["template"], inputs["search"])[:, :, 0]).squeeze(1)
+        tokens = net.tokens_by_depth(inputs["template"], inputs["search"], last=mcfg.n_enf)[-1]
+        logits = fc(tokens[:, :, 0]).squeeze(1)
         fc.bias.add_(torch.logit(torch.tensor(0.95)) - logits.median())
         net.exit_gates["3"].fc.bias.fill_(3.0)
     out = actor.forward(TrainingModel(net), inputs)
