@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from tests.conftest import tiny_model_config
 
@@ -16,6 +18,23 @@ def test_clip(frames: int = 20) -> MovingTargetClip:
 
 
 test_clip.__test__ = False  # a helper, not a test
+
+
+def track_cli_args(folder: Path, frames: int) -> list[str]:
+    """``bdtrack track`` arguments for a tiny random network saved in ``folder`` and :func:`test_clip`'s
+    first ``frames`` frames written there as PNGs, started on the clip's box."""
+    import cv2
+
+    from bdtrack.models.checkpoint import save_model
+
+    weights = save_model(build_model(tiny_model_config()), folder / "tiny.safetensors")
+    clip = test_clip(frames)
+    images = folder / "frames"
+    images.mkdir()
+    for i in range(len(clip)):
+        cv2.imwrite(str(images / f"{i:04d}.png"), clip.frame(i))
+    x, y, w, h = clip.box(0)
+    return ["track", str(images), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
 
 
 def varied_exit_net(seed: int = 0) -> BDTrackNet:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 from tests.conftest import tiny_model_config
-from tests.export.export_nets import test_clip
+from tests.export.export_nets import test_clip, track_cli_args
 
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import box_iou
@@ -126,19 +126,9 @@ def test_the_export_cache_is_reused_and_keyed_by_weights_and_config(net, cache, 
 
 
 def test_track_cli_prints_the_backend_it_chose(tmp_path, cache, monkeypatch, capsys):
-    import cv2
-
     from bdtrack.cli.main import main
-    from bdtrack.models.checkpoint import save_model
 
-    weights = save_model(build_model(tiny_model_config()), tmp_path / "tiny.safetensors")
-    clip = test_clip(3)
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    for i in range(len(clip)):
-        cv2.imwrite(str(frames / f"{i:04d}.png"), clip.frame(i))
-    x, y, w, h = clip.box(0)
-    args = ["track", str(frames), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
+    args = track_cli_args(tmp_path, 3)
     assert main([*args, "--threads", "1"]) == 0
     printed = capsys.readouterr().out
     assert "backend openvino (auto: OpenVINO is installed, the fastest CPU backend; exported the network to" in (

@@ -4,8 +4,7 @@ import sys
 
 import numpy as np
 import pytest
-from tests.conftest import tiny_model_config
-from tests.export.export_nets import shared_export, test_clip
+from tests.export.export_nets import shared_export, test_clip, track_cli_args
 
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import box_iou
@@ -152,21 +151,10 @@ def test_missing_runtime_says_how_to_install_it(net, export_dir, monkeypatch, ba
 
 
 def test_track_cli_runs_an_exported_backend_from_the_cache(tmp_path, monkeypatch, capsys):
-    import cv2
-
     from bdtrack.cli.main import main
-    from bdtrack.models import build_model
-    from bdtrack.models.checkpoint import save_model
 
     monkeypatch.setenv("BDTRACK_CACHE_DIR", str(tmp_path / "cache"))
-    weights = save_model(build_model(tiny_model_config()), tmp_path / "tiny.safetensors")
-    clip = test_clip(5)
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    for i in range(len(clip)):
-        cv2.imwrite(str(frames / f"{i:04d}.png"), clip.frame(i))
-    x, y, w, h = clip.box(0)
-    args = ["track", str(frames), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
+    args = track_cli_args(tmp_path, 5)
     boxes = []
     for backend in ("torch", "openvino"):
         out = tmp_path / f"{backend}.txt"
