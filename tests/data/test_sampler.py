@@ -224,12 +224,14 @@ def test_pairs_say_whether_their_size_is_a_target(trees: Path) -> None:
         DatasetEntry("coco", root=str(trees / "coco"), split="train2017", size_loss=False),
     )
     cfg = DataConfig(datasets=entries, samples_per_epoch=40, template_size=32, search_size=64, num_workers=0)
-    loader = build_loader(cfg, batch_size=40, device="cpu")
-    ds = loader.dataset
-    (batch,) = list(loader)
-    origins = [ds.sample_with_origin(0, i)[1][0] for i in range(40)]
-    want = [0.0 if name == "coco" else 1.0 for name in origins]
-    assert batch["size_supervised"].tolist() == want and 0.0 in want and 1.0 in want
+    # As the trainer calls it (sources loaded first) and without sources: the flags follow the config.
+    for sources in (load_sources(cfg), None):
+        loader = build_loader(cfg, batch_size=40, device="cpu", sources=sources)
+        ds = loader.dataset
+        (batch,) = list(loader)
+        origins = [ds.sample_with_origin(0, i)[1][0] for i in range(40)]
+        want = [0.0 if name == "coco" else 1.0 for name in origins]
+        assert batch["size_supervised"].tolist() == want and 0.0 in want and 1.0 in want
     # Every dataset a size target (the default): the pairs keep the paper's keys only.
     plain = DataConfig(datasets=entries[:1], samples_per_epoch=8, template_size=32, search_size=64, num_workers=0)
     assert set(next(iter(build_loader(plain, batch_size=8, device="cpu")))) == KEYS

@@ -254,7 +254,7 @@ def build_loader(
             not depend on it.
     """
     srcs, weights = sources if sources is not None else load_sources(cfg, roots)
-    dataset = PairDataset(cfg, srcs, weights, epoch, size_loss=size_loss_flags(cfg) if sources is None else None)
+    dataset = PairDataset(cfg, srcs, weights, epoch, size_loss=size_loss_flags(cfg))
     sampler = EpochSampler(cfg.samples_per_epoch, rank, world_size, epoch, start=skip_batches * batch_size)
     workers = cfg.num_workers if num_workers is None else num_workers
     if workers > 0:
