@@ -114,6 +114,7 @@ for step in $steps; do
         train.checkpoint_every_steps=10 train.progress=false --out "$s5" "${start[@]}"
     fi
     # Stage 6: stage 5's epoch 2 with the still pairs' size losses off (data.datasets[i].size_loss=false).
+    # As it ran, the option did not reach the loader (fixed since): rerun, it trains what this command says.
     # Stopped after epoch 4; it did not beat stage 5 on the val split (docs/training.md).
     if [ ! -f "$s6/checkpoints/ckpt_0004_000000.pt" ]; then
       start=(--init-from "$s5/checkpoints/ckpt_0002_000000.pt")
