@@ -61,3 +61,16 @@ def test_eval_with_an_infinite_override_is_refused_before_any_sequence(tmp_path:
     assert main([*argv, "--out", str(tmp_path / "res"), "--no-progress"]) == 1
     assert "search_factor must be a finite number, got 'inf'" in capsys.readouterr().err
     assert not (tmp_path / "res").exists()
+
+
+def test_track_config_layers_package_model_changes_and_overrides():
+    from bdtrack.config import track_config
+
+    assert track_config() == TrackConfig()
+    stored = {"lost_threshold": 0.3, "size_lr": 0.5}
+    cfg = track_config(stored, ["size_lr=0.2"], exit_policy="full")
+    assert (cfg.lost_threshold, cfg.size_lr, str(cfg.exit_policy)) == (0.3, 0.2, "full")
+    assert cfg.uncertain_threshold == TrackConfig().uncertain_threshold  # not stored: the package default
+    assert stored == {"lost_threshold": 0.3, "size_lr": 0.5}  # not changed in place
+    with pytest.raises(ConfigError, match="track.size_lr=1.5 must lie in"):
+        track_config(stored, ["size_lr=1.5"])

@@ -300,6 +300,33 @@ class TrackConfig:
         return cls(**{**base, **changes})
 
 
+# What a model's stored tracking defaults may not set: the exit policy belongs to the engine that runs
+# the network, the channel order to the caller's frames.
+NOT_MODEL_TRACK_KEYS = ("exit_policy", "color")
+
+
+def check_track_defaults(defaults: dict[str, Any], source: str) -> dict[str, Any]:
+    """``defaults`` (TrackConfig field values stored with a model) checked: known keys, none of
+    :data:`NOT_MODEL_TRACK_KEYS`, values a TrackConfig accepts; errors name ``source``."""
+    if not isinstance(defaults, dict):
+        raise ConfigError(f"the tracking defaults of {source} are a {type(defaults).__name__}, not a mapping")
+    barred = sorted(set(defaults) & set(NOT_MODEL_TRACK_KEYS))
+    if barred:
+        raise ConfigError(f"the tracking defaults of {source} set {', '.join(barred)}, which a model cannot set")
+    from_dict(TrackConfig, defaults, where=f"the tracking defaults of {source}")
+    return dict(defaults)
+
+
+def track_config(
+    defaults: dict[str, Any] | None = None, overrides: list[str] | tuple[str, ...] = (), **changes: Any
+) -> TrackConfig:
+    """The TrackConfig of a model: the package defaults, then the model's stored ``defaults``
+    (``BDTrackNet.track_defaults``, chosen on validation data by ``bdtrack calibrate --states``), then
+    ``changes``, then ``key=value`` ``overrides`` (the command line's ``-o``)."""
+    base = from_dict(TrackConfig, {**(defaults or {}), **changes}, where="the tracking defaults")
+    return apply_overrides(TrackConfig, base, list(overrides))
+
+
 def _check_choice(key: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ConfigError(f"{key}={value!r} is not one of {', '.join(choices)}")

@@ -189,3 +189,41 @@ def test_weights_may_name_a_run_folder(tmp_path):
     loaded = load_model(run)  # the newest checkpoint of the run
     for k, v in nets[1].state_dict().items():
         assert torch.equal(loaded.state_dict()[k], v), k
+
+
+# ---------------------------------------------------------------- tracking defaults stored with the weights
+
+
+@pytest.mark.parametrize("suffix", [".pt", ".safetensors"])
+def test_tracking_defaults_travel_with_the_weights(tmp_path, suffix):
+    net = build_model(tiny_model_config())
+    assert build_model(tiny_model_config()).track_defaults == {}
+    net.track_defaults = {"lost_threshold": 0.25, "state_window": 3}
+    loaded = load_model(save_model(net, tmp_path / f"m{suffix}"))
+    assert loaded.track_defaults == {"lost_threshold": 0.25, "state_window": 3}
+    # None stored: the metadata key is absent and the loaded model has none.
+    path = save_model(build_model(tiny_model_config()), tmp_path / f"plain{suffix}")
+    assert "track_config" not in read_checkpoint(path)[2] and load_model(path).track_defaults == {}
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('{"lost_threshold": 0.5, "uncertain_threshold": 0.2}', "lost_threshold=0.5 and uncertain_threshold=0.2"),
+        ('{"exit_policy": "full"}', "set exit_policy, which a model cannot set"),
+        ('{"lost_treshold": 0.3}', "unknown key\\(s\\) lost_treshold"),
+        ('[0.3]', "are a list, not a mapping"),
+        ("{lost", "track_config metadata\\) is not JSON"),
+    ],
+)
+def test_bad_tracking_defaults_name_the_file(tmp_path, text, message):
+    from safetensors.torch import save_file
+
+    net = build_model(tiny_model_config())
+    path = save_model(net, tmp_path / "m.safetensors")
+    state, _, meta = read_checkpoint(path)
+    bad = tmp_path / "bad.safetensors"
+    save_file(state, str(bad), metadata={**meta, "track_config": text})
+    with pytest.raises(CheckpointError, match=message) as info:
+        load_model(bad)
+    assert str(bad) in str(info.value)

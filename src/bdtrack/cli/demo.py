@@ -110,7 +110,7 @@ def _sequences(args: argparse.Namespace, out: Path):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from bdtrack.config import TrackConfig
+    from bdtrack.config import track_config
     from bdtrack.data.annotations import write_boxes
     from bdtrack.evaluation.metrics import score_sequence, summarize
     from bdtrack.evaluation.overlay import write_video
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     for policy in ("dynamic", "full"):
         makers[f"BDTrack ({policy})"] = lambda policy=policy: Tracker.from_net(
             net,
-            TrackConfig(exit_policy=policy),
+            track_config(net.track_defaults, exit_policy=policy),
             device=args.device,
             precision=args.precision,
             backend=args.backend,

@@ -64,7 +64,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def build(args: argparse.Namespace, threads: int):
     """The tracker ``--tracker`` names, with its options."""
-    from bdtrack.config import TrackConfig
     from bdtrack.evaluation.runner import TrackerSpec, build_tracker, parse_tracker
     from bdtrack.tracking import Tracker
 
@@ -73,7 +72,6 @@ def build(args: argparse.Namespace, threads: int):
         return build_tracker(TrackerSpec(kind, name, device=args.device))
     return Tracker.from_weights(
         args.weights,
-        TrackConfig(exit_policy=args.exit_policy),
         model=args.model,
         device=args.device,
         trust_pickle=args.trust_pickle,
@@ -81,6 +79,7 @@ def build(args: argparse.Namespace, threads: int):
         precision=args.precision,
         export_dir=args.export_dir,
         threads=threads,
+        overrides=[f"exit_policy={args.exit_policy}"],
     )
 
 

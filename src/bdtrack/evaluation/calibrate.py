@@ -327,6 +327,7 @@ def calibrated_copy(net: BDTrackNet, threshold: float) -> BDTrackNet:
     cfg = dataclasses.replace(net.cfg, exit_eps=1.0 - threshold)
     out = BDTrackNet(cfg)
     out.load_state_dict(net.state_dict())
+    out.track_defaults = dict(net.track_defaults)
     return out.to(next(net.parameters()).device).eval()
 
 

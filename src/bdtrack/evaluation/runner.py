@@ -111,13 +111,10 @@ def build_tracker(spec: TrackerSpec):
         return CorrelationTracker(device=spec.device if spec.device != "auto" else "cpu")
     if spec.kind != "bdtrack":
         raise ValueError(f"tracker kind {spec.kind!r} is not bdtrack, correlation or opencv")
-    from bdtrack.config import TrackConfig, apply_overrides
     from bdtrack.tracking import Tracker
 
-    config = apply_overrides(TrackConfig, TrackConfig(), list(spec.track_overrides))
     return Tracker.from_weights(
         spec.weights,
-        config,
         model=spec.model,
         device=spec.device,
         precision=spec.precision,
@@ -125,6 +122,7 @@ def build_tracker(spec: TrackerSpec):
         backend=spec.backend,
         export_dir=spec.export_dir,
         threads=spec.threads,
+        overrides=spec.track_overrides,
     )
 
 
@@ -143,16 +141,17 @@ def weights_fingerprint(net) -> str:
 def network_record(spec: TrackerSpec) -> dict:
     """What ``bdtrack eval`` records about a BDTrack spec's network, for ``bdtrack analyze``: the exit policy,
     the model config and :func:`weights_fingerprint` (None for an untrained network: no weights to name)."""
-    from bdtrack.config import TrackConfig, apply_overrides, to_dict
+    from bdtrack.config import to_dict, track_config
     from bdtrack.models.checkpoint import BUNDLED_WEIGHTS, load_model
 
     if spec.kind != "bdtrack":
         raise ValueError(f"tracker kind {spec.kind!r} has no BDTrack network to record")
-    config = apply_overrides(TrackConfig, TrackConfig(), list(spec.track_overrides))
     net = load_model(spec.weights, model=spec.model, trust_pickle=spec.trust_pickle)
+    config = track_config(net.track_defaults, spec.track_overrides)
     trained = spec.weights is not None or BUNDLED_WEIGHTS.is_file()
     return {
         "exit_policy": str(config.exit_policy),
+        "track_config": to_dict(config),
         "model_config": to_dict(net.cfg),
         "weights_fingerprint": weights_fingerprint(net) if trained else None,
     }

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 import torch
 
-from bdtrack.config import ExitPolicy, TrackConfig, parse_exit_policy
+from bdtrack.config import ExitPolicy, TrackConfig, parse_exit_policy, track_config
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.profile import exit_depths, macs_at_depth
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
@@ -473,7 +473,8 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             rows.append(row)
             continue
         timed = TimedEngine(engine)
-        tracker = Tracker(timed, TrackConfig(exit_policy=policy), net.cfg.template_size, net.cfg.search_size)
+        config = track_config(net.track_defaults, exit_policy=policy)  # the tracker a user of these weights gets
+        tracker = Tracker(timed, config, net.cfg.template_size, net.cfg.search_size)
         time_tracker(tracker, timed, clip, cfg.warmup, row)
         compiled = getattr(getattr(engine, "runtime", None), "effective_precision", None)
         if compiled and compiled != precision:  # OpenVINO with --bf16 yes where it has no bf16

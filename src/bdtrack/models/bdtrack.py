@@ -25,6 +25,7 @@ sample, the head at each supervised depth, every gate evaluated.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -50,6 +51,9 @@ class BDTrackNet(nn.Module):
             nn.ModuleDict({str(b): ExitGate(cfg.num_tokens) for b in range(cfg.n_enf, cfg.depth)}) if cfg.deem else None
         )
         self.box_head = CenterHead(cfg.embed_dim, cfg.head_channels, cfg.feat_size)
+        # TrackConfig values that came with the weights (stored as their ``track_config`` metadata, chosen on
+        # validation data by ``bdtrack calibrate --states``); bdtrack.config.track_config applies them.
+        self.track_defaults: dict[str, Any] = {}
 
     # ---------------------------------------------------------------- stages
     @property

@@ -3,7 +3,8 @@
 Our format holds the weights, the model config and the package version:
 
 * ``.safetensors``: the state dict as tensors; config and version in the string metadata
-  (``format=bdtrack``, ``bdtrack_version``, ``model_config`` as JSON);
+  (``format=bdtrack``, ``bdtrack_version``, ``model_config`` as JSON, and ``track_config`` as JSON when
+  the weights carry tracking defaults, :attr:`BDTrackNet.track_defaults`);
 * ``.pt``: ``{"format": "bdtrack", "bdtrack_version", "model_config": {...}, "state_dict": {...}}``,
   read with ``torch.load(weights_only=True)``. Training checkpoints use the same keys plus the optimiser
   and loop state, so they load here too.
@@ -26,7 +27,7 @@ from typing import Any
 import torch
 
 from bdtrack._version import __version__
-from bdtrack.config import ModelConfig, from_dict, to_dict
+from bdtrack.config import ConfigError, ModelConfig, check_track_defaults, from_dict, to_dict
 from bdtrack.models import build_model, model_config
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.utils.io import atomic_write
@@ -34,6 +35,9 @@ from bdtrack.utils.io import atomic_write
 log = logging.getLogger(__name__)
 
 BUNDLED_WEIGHTS = Path(__file__).parents[1] / "assets" / "bdtrack_lite0.safetensors"
+
+# The metadata key of the tracking defaults that travel with the weights (a JSON object of TrackConfig fields).
+TRACK_CONFIG_KEY = "track_config"
 
 # Fields that change parameter shapes or meaning; a checkpoint and a config must agree on them.
 _ARCH_FIELDS = (
@@ -77,6 +81,8 @@ def save_model(
         "model_config": json.dumps(to_dict(net.cfg)),
         **(extra_metadata or {}),
     }
+    if net.track_defaults:
+        meta[TRACK_CONFIG_KEY] = json.dumps(net.track_defaults, sort_keys=True)
     if path.suffix == ".safetensors":
         from safetensors.torch import save
 
@@ -295,6 +301,22 @@ def load_state(
     return missing, unexpected
 
 
+def read_track_defaults(meta: dict[str, str], path: str | Path) -> dict[str, Any]:
+    """The tracking defaults in a checkpoint's metadata ({} when it has none), checked against TrackConfig."""
+    text = meta.get(TRACK_CONFIG_KEY)
+    if text is None:
+        return {}
+    source = f"checkpoint {str(path)!r} ({TRACK_CONFIG_KEY} metadata)"
+    try:
+        defaults = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"{source} is not JSON ({err})") from None
+    try:
+        return check_track_defaults(defaults, source)
+    except ConfigError as err:
+        raise CheckpointError(str(err)) from None
+
+
 def load_model(
     weights: str | Path | None = None,
     model: str | ModelConfig = "bdtrack_deit_tiny",
@@ -325,6 +347,7 @@ def load_model(
     net = build_model(cfg)
     foreign = meta.get("format") == "ostrack"
     missing, unexpected = load_state(net, state, weights, strict=not foreign)
+    net.track_defaults = read_track_defaults(meta, weights)
     if missing or unexpected:
         log.warning(
             "loaded %s: %d missing keys %s, %d unexpected keys %s",

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ import cv2
 import numpy as np
 import torch
 
-from bdtrack.config import TrackConfig
+from bdtrack.config import TrackConfig, apply_overrides, track_config
 from bdtrack.models.head import hann_window
 from bdtrack.tracking.backend import BackendChoice, build_engine
 from bdtrack.tracking.crops import CropWindow, clip_box, crop_window, cxcywh_norm_to_image, warp_crop
@@ -118,8 +119,9 @@ class Tracker:
         ``onnxruntime``/``openvino`` on an export of it (written to ``export_dir``, or to the cache, on first
         use; see ``docs/deployment.md``). What runs it, and why, is :attr:`backend`. ``threads`` are the
         exported backend's inference threads (None: its default, all cores); PyTorch's are per process
-        (``bdtrack.utils.threads.set_threads``)."""
-        config = config or TrackConfig()
+        (``bdtrack.utils.threads.set_threads``). ``config`` None: the package defaults with the weights' own
+        on top (:attr:`BDTrackNet.track_defaults`, :func:`bdtrack.config.track_config`)."""
+        config = config or track_config(net.track_defaults)
         engine, choice = build_engine(net, backend, device, precision, config.exit_policy, export_dir, threads)
         tracker = cls(engine, config, net.cfg.template_size, net.cfg.search_size)
         tracker.backend = choice
@@ -138,15 +140,19 @@ class Tracker:
         backend: str = "auto",
         export_dir: str | Path | None = None,
         threads: int | None = None,
+        overrides: Sequence[str] = (),
     ) -> Tracker:
         """A tracker from a checkpoint file (our ``.safetensors``/``.pt``, or OSTrack-style with
         ``trust_pickle``), or with the bundled model when ``weights`` is None; ``backend``, ``precision``,
         ``export_dir`` and ``threads`` as in :meth:`from_net`. ``device="auto"`` is CUDA when available
-        (where ``backend="auto"`` means PyTorch), else the CPU."""
+        (where ``backend="auto"`` means PyTorch), else the CPU. ``config`` None: the package defaults with
+        the weights' stored ones on top; ``overrides`` (``key=value``, as ``-o``) apply last."""
         from bdtrack.models.checkpoint import load_model
         from bdtrack.utils.env import resolve_device
 
         net = load_model(weights, model=model, trust_pickle=trust_pickle)
+        if config is None or overrides:
+            config = apply_overrides(TrackConfig, config or track_config(net.track_defaults), list(overrides))
         if backend in EXPORTED and device == "auto":
             device = "cpu"
         return cls.from_net(net, config, str(resolve_device(device)), precision, backend, export_dir, threads)
