@@ -169,3 +169,75 @@ def test_record_ious_leave_out_invalid_and_absent_frames():
     got = record_ious(SequenceRecord("s", gt, absent, boxes, np.zeros((3, 1), np.float32)))
     np.testing.assert_allclose(got[0], [1.0, 1 / 3], rtol=0, atol=1e-12)
     assert np.isnan(got[1:]).all()  # frame 2 flagged absent, frame 3 without a valid box
+
+
+def test_state_records_are_the_one_pass_trackers_scores_and_overlaps(setup):
+    from bdtrack.evaluation.calibration import record_states
+    from bdtrack.evaluation.metrics import iou
+
+    net, sequences, _ = setup
+    config = TrackConfig(exit_policy="full")  # re-detection on: record_states turns it off
+    scores, ious = record_states(net, sequences, config)
+    seq = sequences[0]
+    tracker = Tracker.from_net(net, dataclasses.replace(config, redetect=False), backend="torch")
+    tracker.initialize(seq.frame(0), tuple(seq.boxes[0]))
+    results = [tracker.track(seq.frame(i)) for i in range(1, len(seq.frames))]
+    np.testing.assert_allclose(scores[0], [1.0] + [r.score for r in results], rtol=0, atol=1e-7)
+    boxes = np.array([tuple(seq.boxes[0])] + [r.box for r in results])
+    # The overlap written out by hand for one frame, the rest with the scorer's IoU.
+    (x, y, w, h), (gx, gy, gw, gh) = boxes[5], seq.boxes[5]
+    inter = max(0.0, min(x + w, gx + gw) - max(x, gx)) * max(0.0, min(y + h, gy + gh) - max(y, gy))
+    assert ious[0][5] == pytest.approx(inter / (w * h + gw * gh - inter), abs=1e-9)
+    np.testing.assert_allclose(ious[0], iou(boxes, seq.boxes), rtol=0, atol=1e-12)
+    assert len(scores) == len(ious) == len(sequences) and ious[0][0] == pytest.approx(1.0)
+
+
+def test_calibrate_states_command_stores_the_thresholds_trackers_start_from(setup, tmp_path, capsys):
+    from bdtrack.cli.main import main
+    from bdtrack.evaluation.calibration import calibrate_states, record_states
+    from bdtrack.models.checkpoint import save_model
+
+    net, sequences, root = setup
+    weights = save_model(net, tmp_path / "w.safetensors", extra_metadata={"trained": "by a test"})
+    out = tmp_path / "states.safetensors"
+    args = ["calibrate", str(weights), "--dataset", "uav123", "--root", str(root), "--threads", "1"]
+    assert main([*args, "--states", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "target state on 2 sequences, 22 tracked frames" in text and "| current | 0.4 | 8 | 0.6 |" in text
+    expect = calibrate_states(*record_states(net, sequences, TrackConfig()))
+    stored = load_model(out).track_defaults
+    assert stored == {
+        "lost_threshold": expect.lost_threshold,
+        "state_window": expect.state_window,
+        "uncertain_threshold": expect.uncertain_threshold,
+    }
+    _, _, meta = read_checkpoint(out)
+    record = json.loads(meta["state_calibration"])
+    assert record["data"] == "uav123:UAV123" and record["frames"] == 22 and meta["trained"] == "by a test"
+    assert record["previous"] == {"lost_threshold": 0.4, "state_window": 8, "uncertain_threshold": 0.6}
+    tracker = Tracker.from_weights(out, backend="torch", overrides=["state_window=2"])
+    assert (tracker.config.lost_threshold, tracker.config.state_window) == (expect.lost_threshold, 2)
+    # Both calibrations in one run: the exit threshold in the model config, the states beside it.
+    both = tmp_path / "both.safetensors"
+    assert main([*args, "--states", "--target-depth", "4", "--out", str(both)]) == 0
+    loaded = load_model(both)
+    assert loaded.track_defaults == stored and "calibration" in read_checkpoint(both)[2]
+    assert main([*args, "--out", str(tmp_path / "none.safetensors")]) == 2
+    assert "say what to calibrate" in capsys.readouterr().err
+
+
+def test_stored_thresholds_change_what_the_tracker_reports(setup, tmp_path):
+    from bdtrack.models.checkpoint import save_model
+
+    net, sequences, _ = setup
+    seq = sequences[0]
+    states = {}
+    for name, stored in (("never", {"lost_threshold": 0.0}), ("always", {"lost_threshold": 1.0})):
+        net.track_defaults = {**stored, "uncertain_threshold": 1.0, "state_window": 1, "redetect": False}
+        try:
+            tracker = Tracker.from_weights(save_model(net, tmp_path / f"{name}.safetensors"), backend="torch")
+        finally:
+            net.track_defaults = {}
+        tracker.initialize(seq.frame(0), tuple(seq.boxes[0]))
+        states[name] = {tracker.track(seq.frame(i)).state for i in range(1, len(seq.frames))}
+    assert states == {"never": {"uncertain"}, "always": {"lost"}}

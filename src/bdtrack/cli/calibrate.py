@@ -1,10 +1,16 @@
-"""``bdtrack calibrate WEIGHTS --dataset NAME --root PATH --out NEW``: DEEM's exit threshold chosen on held-out data.
+"""``bdtrack calibrate WEIGHTS --dataset NAME --root PATH --out NEW``: thresholds chosen on held-out data.
 
-Tracks the validation sequences once at full depth, recording every gate's score and the box at every
-exit depth, picks the threshold 1 − ε of the DEEM rule for a target mean depth (``--target-depth``) or a
-largest AUC drop against full depth (``--max-drop``, in points), and writes the same weights with that
-threshold in their model config (see :mod:`bdtrack.evaluation.calibrate`). Also prints each gate's ROC AUC
-against the oracle exit label (exit safe = IoU ≥ IoU at full depth − ``--delta``).
+Two calibrations, each written into a copy of the weights, either or both in one run:
+
+* DEEM's exit threshold (``--target-depth`` or ``--max-drop``): tracks the validation sequences once at
+  full depth, recording every gate's score and the box at every exit depth, picks the threshold 1 − ε of
+  the DEEM rule for a target mean depth or a largest AUC drop against full depth (in points), and stores it
+  in the model config (see :mod:`bdtrack.evaluation.calibrate`). Also prints each gate's ROC AUC against
+  the oracle exit label (exit safe = IoU ≥ IoU at full depth − ``--delta``).
+* The target state (``--states``): tracks the sequences once without re-detection, and picks
+  ``lost_threshold``, ``state_window`` and ``uncertain_threshold`` against the truth (lost: IoU < 0.1 or no
+  target; :mod:`bdtrack.evaluation.calibration`); they are stored as the weights' tracking defaults
+  (``track_config`` metadata), which every tracker built on the weights starts from.
 """
 
 from __future__ import annotations
@@ -25,21 +31,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = add_command(
         sub,
         "calibrate",
-        help="pick DEEM's exit threshold on a validation split; write new weights",
+        help="pick DEEM's exit threshold and the target-state thresholds on a validation split; write new weights",
         description="Track the validation sequences once at full depth, recording every gate's score and the box "
         "at every exit depth; pick the DEEM threshold for a target mean depth or a largest AUC drop against full "
-        "depth; write the same weights with that threshold in their model config.",
+        "depth; write the same weights with that threshold in their model config. With --states, also (or only) "
+        "pick the lost/uncertain thresholds of the target state against the truth and store them as the "
+        "weights' tracking defaults.",
         examples=[
             "bdtrack calibrate model.safetensors --dataset uav123 --root VAL --target-depth 9.5 --out cal.safetensors",
             "bdtrack calibrate model.safetensors --dataset uav123 --root VAL --max-drop 0.5 --out cal.safetensors",
+            "bdtrack calibrate model.safetensors --dataset realclips --split val --root R --states --out c.safetensors",
         ],
     )
     p.add_argument("weights", help="BDTrack weights (.safetensors / .pt) with exit gates")
     add_dataset_arguments(p, "benchmark name of the validation sequences (e.g. uav123)")
     p.add_argument("--sequences", help="comma-separated sequence names to use (default: all)")
-    goal = p.add_mutually_exclusive_group(required=True)
+    goal = p.add_mutually_exclusive_group()
     goal.add_argument("--target-depth", type=float, help="the most accurate threshold with at most this mean depth")
     goal.add_argument("--max-drop", type=float, help="the fewest blocks with at most this AUC loss (points) vs full")
+    p.add_argument(
+        "--states",
+        action="store_true",
+        help="pick the target-state thresholds (lost, uncertain, window) and store them as the weights' "
+        "tracking defaults",
+    )
     p.add_argument("--out", required=True, help="the calibrated weights file (.safetensors or .pt)")
     p.add_argument(
         "--delta",
@@ -52,14 +67,66 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+STATE_CALIBRATION_KEY = "state_calibration"  # metadata: how the stored state thresholds were chosen
+
+
+def calibrate_states_of(net, sequences, source: str, device: str) -> str:
+    """Picks the state thresholds on ``sequences``, puts them into ``net.track_defaults``, prints how the lost
+    state does before and after, and returns the record of how they were chosen (JSON, for the metadata)."""
+    import json
+
+    from bdtrack.config import track_config
+    from bdtrack.evaluation.calibration import calibrate_states, lost_precision_recall, record_states
+
+    before = track_config(net.track_defaults)
+    scores, ious = record_states(net, sequences, before, device)
+    chosen = calibrate_states(scores, ious)
+    p0, r0 = lost_precision_recall(scores, ious, before.lost_threshold, before.state_window)
+    print(
+        f"target state on {len(sequences)} sequences, {chosen.frames} tracked frames ({chosen.lost_frames} lost: "
+        "IoU < 0.1 or no target), one pass without re-detection"
+    )
+    print("| | lost threshold | window | uncertain threshold | lost precision | lost recall |")
+    print("|---|---:|---:|---:|---:|---:|")
+    print(
+        f"| current | {before.lost_threshold:g} | {before.state_window} | {before.uncertain_threshold:g} | "
+        f"{p0:.3f} | {r0:.3f} |"
+    )
+    print(
+        f"| chosen | {chosen.lost_threshold:g} | {chosen.state_window} | {chosen.uncertain_threshold:g} | "
+        f"{chosen.precision:.3f} | {chosen.recall:.3f} |"
+    )
+    net.track_defaults = {
+        **net.track_defaults,
+        "lost_threshold": chosen.lost_threshold,
+        "state_window": chosen.state_window,
+        "uncertain_threshold": chosen.uncertain_threshold,
+    }
+    record = {
+        "data": source,
+        "sequences": len(sequences),
+        "frames": chosen.frames,
+        "lost_frames": chosen.lost_frames,
+        "lost_precision": chosen.precision,
+        "lost_recall": chosen.recall,
+        "previous": {
+            "lost_threshold": before.lost_threshold,
+            "state_window": before.state_window,
+            "uncertain_threshold": before.uncertain_threshold,
+        },
+    }
+    return json.dumps(record, sort_keys=True)
+
+
 def run(args: argparse.Namespace) -> int:
+    import json
     import math
 
     import torch
 
     from bdtrack.data.registry import get_dataset, resolve_root
     from bdtrack.evaluation.calibrate import calibrate, save_calibrated
-    from bdtrack.models.checkpoint import load_model, read_checkpoint
+    from bdtrack.models.checkpoint import TRACK_CONFIG_KEY, load_model, read_checkpoint, save_model
     from bdtrack.utils.env import resolve_device
     from bdtrack.utils.threads import resolve_threads
 
@@ -69,14 +136,26 @@ def run(args: argparse.Namespace) -> int:
     split = args.split if args.split is not None else dataset.splits[0]
     sequences = dataset.load(root, split)
     sequences = select_sequences(sequences, args.sequences, f"{args.dataset} at {root}")
+    exits = args.target_depth is not None or args.max_drop is not None
+    if not exits and not args.states:
+        raise UsageError("say what to calibrate: --target-depth or --max-drop (the exit threshold), --states, or both")
     device = resolve_device(args.device)
     net = load_model(args.weights).to(device)
     if args.delta is not None and not 0 <= args.delta <= 1:
         raise UsageError(f"--delta {args.delta}: an IoU difference lies in [0, 1]")
+    _, _, meta = read_checkpoint(args.weights)
+    rewritten = ("format", "bdtrack_version", "model_config", TRACK_CONFIG_KEY)
+    kept = {k: v for k, v in meta.items() if k not in rewritten + (("calibration",) if exits else ())}
+    if args.states:
+        kept[STATE_CALIBRATION_KEY] = calibrate_states_of(net, sequences, f"{args.dataset}:{split}", str(device))
+    if not exits:
+        out = save_model(net, args.out, extra_metadata=kept)
+        print(
+            f"wrote {out} (tracking defaults {json.dumps(net.track_defaults, sort_keys=True)}); check with bdtrack eval"
+        )
+        return 0
     delta = {} if args.delta is None else {"delta": args.delta}
     result = calibrate(net, sequences, args.target_depth, args.max_drop, device=str(device), **delta)
-    _, _, meta = read_checkpoint(args.weights)
-    kept = {k: v for k, v in meta.items() if k not in ("format", "bdtrack_version", "model_config", "calibration")}
     out = save_calibrated(net, result, args.out, str(args.weights), kept)
 
     def row(label: str, c) -> str:

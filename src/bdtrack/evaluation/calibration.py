@@ -4,15 +4,24 @@ The tracker calls a frame ``lost`` while the mean score of its last ``state_wind
 ``lost_threshold`` (:mod:`bdtrack.tracking.tracker`). Here those two values are picked on validation
 frames, where a frame is truly lost when the box's IoU with the truth is below 0.1 or the target is not
 visible at all (NaN truth). ``uncertain_threshold`` is picked the same way for single-frame scores
-against IoU < 0.5. Run with ``redetect=off`` so that every score is a one-pass score.
+against IoU < 0.5. Run with ``redetect=off`` so that every score is a one-pass score (:func:`record_states` does).
+``bdtrack calibrate --states`` stores the chosen values with the weights (``BDTrackNet.track_defaults``),
+so every tracker built on them starts from them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from bdtrack.config import TrackConfig
+    from bdtrack.data.sequence import Sequence as TrackSequence
+    from bdtrack.models.bdtrack import BDTrackNet
 
 LOST_IOU = 0.1
 UNCERTAIN_IOU = 0.5
@@ -124,3 +133,39 @@ def calibrate_states(
         if f1 > unc_f1:
             unc_t, unc_f1 = float(t), f1
     return StateCalibration(lost_t, window, unc_t, p, r, int(truth.size), int(truth.sum()))
+
+
+def record_states(
+    net: BDTrackNet, sequences: Sequence[TrackSequence], config: TrackConfig, device: str = "cpu"
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Tracks each sequence once with ``config`` and re-detection off (every score a one-pass score) and
+    returns, per sequence, the (N,) scores (frame 0: 1.0) and the (N,) IoU with the truth, NaN where the
+    truth is not a box or the dataset flags the target absent."""
+    from bdtrack.data.sequence import read_frame, valid_boxes
+    from bdtrack.evaluation.metrics import iou
+    from bdtrack.tracking import Tracker
+
+    config = dataclasses.replace(config, redetect=False)
+    all_scores, all_ious = [], []
+    for seq in sequences:
+        n = min(len(seq.frames), len(seq.boxes))
+        if n < 2 or not valid_boxes(seq.boxes[:1])[0]:
+            raise ValueError(
+                f"sequence {seq.name!r} has {n} frames or a first box {tuple(seq.boxes[0])} it cannot start"
+            )
+        tracker = Tracker.from_net(net, config, device=device, backend="torch")
+        tracker.initialize(read_frame(seq.frames[0], seq.name), tuple(float(v) for v in seq.boxes[0]))
+        boxes, scores = [seq.boxes[0]], [1.0]
+        for i in range(1, n):
+            result = tracker.track(read_frame(seq.frames[i], seq.name))
+            boxes.append(result.box)
+            scores.append(result.score)
+        gt = np.asarray(seq.boxes[:n], np.float64)
+        overlap = iou(np.asarray(boxes, np.float64), gt)
+        gone = ~valid_boxes(gt)
+        if seq.visible is not None:
+            gone |= ~np.asarray(seq.visible[:n], bool)
+        overlap[gone] = np.nan
+        all_scores.append(np.asarray(scores, np.float64))
+        all_ious.append(overlap)
+    return all_scores, all_ious
