@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import cv2
 import numpy as np
 
-from bdtrack.data.synth.camera import gimbal_rotation, local_scale, project
-from bdtrack.data.synth.scene import ScenePlan
+from bdtrack.data.synth.camera import CameraTrack, gimbal_rotation, local_scale, project
+from bdtrack.data.synth.scene import Lighting, ScenePlan
 from bdtrack.data.synth.targets import Actor
 
 MIN_VISIBLE = 0.05  # visible share of the footprint below which a frame's box is NaN (UAV123 convention)
@@ -220,6 +220,265 @@ def _clutter(frame: np.ndarray, box: np.ndarray, mask: np.ndarray, mx: int, my: 
     return float(1.0 - d * d)
 
 
+# Where the target was drawn: (x, y) of its top-left pixel and its unblurred alpha there.
+_TargetAlpha = tuple[int, int, np.ndarray]
+# What ``_composite`` placed: the frame's rows and columns and the alpha over them.
+_Placed = tuple[slice, slice, np.ndarray]
+
+
+def _blank_geometry(n: int) -> Geometry:
+    """The geometry of ``n`` frames before any is rendered: NaN, but zero centres and infinite distractor
+    distances (none seen yet)."""
+    start = {
+        "boxes": np.full((n, 4), np.nan),
+        "full_boxes": np.full((n, 4), np.nan),
+        "centre": np.zeros((n, 2)),
+        "distractor_distance": np.full(n, np.inf),
+    }
+    return Geometry(**{f.name: start[f.name] if f.name in start else np.full(n, np.nan) for f in fields(Geometry)})
+
+
+def _radius2(x: float | np.ndarray, y: float | np.ndarray, width: int, height: int) -> float | np.ndarray:
+    """Squared distance of image point(s) (x, y) from the image centre, over that of the corners."""
+    return ((x - (width - 1) / 2) ** 2 + (y - (height - 1) / 2) ** 2) / (
+        ((width - 1) / 2) ** 2 + ((height - 1) / 2) ** 2
+    )
+
+
+@dataclass(frozen=True)
+class _Shading:
+    """The plan's light (global gain, cloud shadows, vignetting, white balance; none: unit light), sampled on
+    a low-resolution image grid that is stretched over the frame. Makes no random draws."""
+
+    lighting: Lighting | None
+    width: int
+    height: int
+    grid: np.ndarray  # (gh * gw, 2) image points
+    vignette: np.ndarray  # (gh, gw)
+    white_balance: np.ndarray  # BGR gains
+
+    @classmethod
+    def of(cls, lighting: Lighting | None, width: int, height: int) -> _Shading:
+        gw, gh = max(2, width // 8), max(2, height // 8)
+        gu, gv = np.meshgrid(np.linspace(0, width - 1, gw), np.linspace(0, height - 1, gh))
+        grid = np.stack([gu, gv], axis=-1).reshape(-1, 2)
+        vignette = 1.0 - (lighting.vignette if lighting else 0.0) * _radius2(gu, gv, width, height)
+        wb = np.array(lighting.white_balance if lighting else (1.0, 1.0, 1.0), np.float64)
+        return cls(lighting, width, height, grid, vignette, wb)
+
+    def light_at(self, t: int, world: np.ndarray) -> np.ndarray:
+        """Gain times cloud shadow at ground points ``world`` (N, 2) in frame t."""
+        lighting = self.lighting
+        g = np.full(len(world), lighting.gain[t] if lighting else 1.0)
+        for c in lighting.clouds if lighting else ():
+            cc = np.asarray(c.centre) + np.asarray(c.velocity) * t
+            g *= 1.0 - c.depth * np.exp(-np.sum((world - cc) ** 2, axis=1) / (2 * c.sigma**2))
+        return g
+
+    def on_target(self, t: int, world: np.ndarray, image: np.ndarray) -> float:
+        """The light falling on the target at ground point ``world`` (1, 2), seen at image point ``image``."""
+        vignette = self.lighting.vignette if self.lighting else 0.0
+        return float(self.light_at(t, world)[0]) * float(
+            1.0 - vignette * _radius2(image[0], image[1], self.width, self.height)
+        )
+
+    def apply(self, frame: np.ndarray, t: int, inv: np.ndarray) -> None:
+        """Multiplies ``frame`` in place by the light of frame t (``inv``: its image-to-ground homography)."""
+        gh, gw = self.vignette.shape
+        shade = self.light_at(t, project(inv, self.grid)).reshape(gh, gw) * self.vignette
+        shade3 = (shade[..., None] * self.white_balance).astype(np.float32)
+        cv2.multiply(frame, cv2.resize(shade3, (self.width, self.height), interpolation=cv2.INTER_LINEAR), dst=frame)
+
+
+def _below_camera(camera: CameraTrack) -> np.ndarray:
+    """(T, 2) the ground point below the camera per frame (for the view angle). Makes no random draws."""
+    return camera.aim - camera.altitude[:, None] * np.array(
+        [
+            (lambda a: a[:2] / a[2])(gimbal_rotation(y, ti).T @ np.array([0.0, 0.0, 1.0]))
+            for y, ti in zip(camera.yaw, camera.tilt, strict=True)
+        ]
+    )
+
+
+def _ground_frame(
+    plan: ScenePlan, homs: np.ndarray, inv: np.ndarray, t: int, exposure: float, geo: Geometry
+) -> np.ndarray:
+    """Frame t's ground: the mosaic (the coarser level when zoomed out) warped into the image and blurred with
+    the camera's line kernel at the image centre; records that kernel. Float32 BGR. Makes no random draws."""
+    width, height = plan.intrinsics.width, plan.intrinsics.height
+    centre_ground = project(inv, np.array([[(width - 1) / 2, (height - 1) / 2]]))[0]
+    level = 1 if local_scale(homs[t], centre_ground) < 1.0 / 1.6 else 0
+    frame_u8 = cv2.warpPerspective(
+        plan.ground.levels[level],
+        homs[t] @ plan.ground.level_to_world(level),
+        (width, height),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REFLECT101,
+    )
+    bg_len, bg_ang = _kernel_of(_velocity(homs, centre_ground, t), exposure)
+    geo.blur_background[t], geo.blur_background_angle[t] = bg_len, bg_ang
+    return blur(frame_u8, bg_len, bg_ang).astype(np.float32)
+
+
+def _camera_motion(
+    homs: np.ndarray, t: int, width: int, height: int, prev: np.ndarray | None, geo: Geometry
+) -> np.ndarray | None:
+    """Records the camera's speed (and, from frame 2 on, its jerk): the mean image displacement since frame
+    t - 1 of a 3 x 3 grid of image points, and its change. Returns the displacements (None at t = 0).
+    Makes no random draws."""
+    if t == 0:
+        return prev
+    cam_grid = np.stack(
+        np.meshgrid(np.linspace(0.1, 0.9, 3) * (width - 1), np.linspace(0.1, 0.9, 3) * (height - 1)), -1
+    ).reshape(-1, 2)
+    moved = project(homs[t], project(np.linalg.inv(homs[t - 1]), cam_grid)) - cam_grid
+    geo.camera_speed[t] = float(np.linalg.norm(moved, axis=1).mean())
+    if prev is not None:
+        geo.camera_jerk[t] = float(np.linalg.norm(moved - prev, axis=1).mean())
+    return moved
+
+
+def _draw(
+    frame: np.ndarray, actor: Actor, homs: np.ndarray, t: int, kernel: tuple[float, float]
+) -> tuple[int, int, np.ndarray, _Placed | None] | None:
+    """Warps ``actor`` into its region of interest, blurs it with ``kernel`` (length, angle) and composites it
+    over ``frame`` in place. Returns (x0, y0, unblurred premultiplied BGRA region, what ``_composite`` placed)
+    or None where the region misses the frame. Makes no random draws."""
+    height, width = frame.shape[:2]
+    length, ang = kernel
+    got = _sprite_roi(actor, t, homs[t], width, height, math.ceil(length / 2) + 2)
+    if not got:
+        return None
+    x0, y0, roi = got
+    return x0, y0, roi, _composite(frame, x0, y0, blur(roi, length, ang, cv2.BORDER_CONSTANT))
+
+
+def _actor_kernel(homs: np.ndarray, actor: Actor, t: int, exposure: float) -> tuple[float, float]:
+    """The blur kernel (length, angle) of ``actor`` in frame t: camera plus object motion over the exposure."""
+    return _kernel_of(_velocity(homs, actor.path.centre, t), exposure)
+
+
+def _target_outline(
+    plan: ScenePlan, hom: np.ndarray, t: int, below_camera: np.ndarray, geo: Geometry
+) -> tuple[np.ndarray, np.ndarray]:
+    """Projects the target's outline into frame t and records its area, in-frame share, centre, rotation
+    and view angle. Returns the outline polygon and that polygon clipped to the frame. Makes no random
+    draws."""
+    width, height = plan.intrinsics.width, plan.intrinsics.height
+    target = plan.target
+    s_img = hom @ target.sprite_to_world(t)
+    poly = project(s_img, target.sprite.outline)
+    full_area = polygon_area(poly)
+    clipped = clip_polygon(poly, -0.5, -0.5, width - 0.5, height - 0.5)
+    in_area = polygon_area(clipped)
+    w_s, h_s = target.sprite.size
+    cs = np.array([(w_s - 1) / 2, (h_s - 1) / 2])
+    c_img, ax_img = project(s_img, np.array([cs, cs + (1.0, 0.0)]))
+    geo.centre[t] = c_img
+    geo.area[t] = full_area
+    geo.in_frame[t] = in_area / full_area if full_area > 0 else 0.0
+    geo.rotation[t] = math.atan2(ax_img[1] - c_img[1], ax_img[0] - c_img[0])
+    geo.view_angle[t] = math.atan2(np.linalg.norm(target.path.centre[t] - below_camera[t]), plan.camera.altitude[t])
+    return poly, clipped
+
+
+def _draw_target(
+    frame: np.ndarray, target: Actor, homs: np.ndarray, t: int, exposure: float, geo: Geometry
+) -> _TargetAlpha | None:
+    """Draws the target into ``frame`` and records its blur kernel. Returns (x, y, alpha): its unblurred alpha
+    over the part of the frame it was drawn on, or None where it was not drawn. Makes no random draws."""
+    t_len, t_ang = _actor_kernel(homs, target, t, exposure)
+    geo.blur_target[t], geo.blur_target_angle[t] = t_len, t_ang
+    drawn = _draw(frame, target, homs, t, (t_len, t_ang))
+    if not drawn or not drawn[3]:
+        return None
+    x0, y0, roi, (ys, xs, _) = drawn
+    return xs.start, ys.start, roi[ys.start - y0 : ys.stop - y0, xs.start - x0 : xs.stop - x0, 3].copy()
+
+
+def _draw_occluders(
+    frame: np.ndarray, occluders: list[Actor], homs: np.ndarray, t: int, exposure: float, t_alpha: _TargetAlpha | None
+) -> np.ndarray | None:
+    """Draws the occluders over ``frame`` in order. Returns the share of each target-alpha pixel they cover
+    (alpha-composited, same shape as ``t_alpha``'s alpha), or None when the target was not drawn. Makes no
+    random draws."""
+    cover = np.zeros_like(t_alpha[2]) if t_alpha else None
+    for actor in occluders:
+        drawn = _draw(frame, actor, homs, t, _actor_kernel(homs, actor, t, exposure))
+        if not drawn or not drawn[3] or not t_alpha:
+            continue
+        ys, xs, a = drawn[3]
+        tx, ty, ta = t_alpha
+        ox0, oy0 = max(xs.start, tx), max(ys.start, ty)
+        ox1, oy1 = min(xs.stop, tx + ta.shape[1]), min(ys.stop, ty + ta.shape[0])
+        if ox1 > ox0 and oy1 > oy0:
+            c = cover[oy0 - ty : oy1 - ty, ox0 - tx : ox1 - tx]
+            c += a[oy0 - ys.start : oy1 - ys.start, ox0 - xs.start : ox1 - xs.start] * (1.0 - c)
+    return cover
+
+
+def _visibility_and_box(
+    geo: Geometry, t: int, poly: np.ndarray, clipped: np.ndarray, t_alpha: _TargetAlpha | None, cover: np.ndarray | None
+) -> None:
+    """Records frame t's occluded and visible shares and, where at least MIN_VISIBLE is visible and the clipped
+    outline spans a pixel each way, its box (clipped and full). Makes no random draws."""
+    if t_alpha is not None and float(t_alpha[2].sum()) > 1e-6:
+        geo.occluded[t] = float((t_alpha[2] * cover).sum() / t_alpha[2].sum())
+    occluded = 0.0 if math.isnan(geo.occluded[t]) else geo.occluded[t]
+    geo.visible[t] = geo.in_frame[t] * (1.0 - occluded)
+    if len(clipped) >= 3 and geo.visible[t] >= MIN_VISIBLE:
+        lo, hi = clipped.min(axis=0), clipped.max(axis=0)
+        if hi[0] - lo[0] >= 1.0 and hi[1] - lo[1] >= 1.0:
+            geo.boxes[t] = (lo[0] + 0.5, lo[1] + 0.5, hi[0] - lo[0], hi[1] - lo[1])
+            flo, fhi = poly.min(axis=0), poly.max(axis=0)
+            geo.full_boxes[t] = (flo[0] + 0.5, flo[1] + 0.5, fhi[0] - flo[0], fhi[1] - flo[1])
+
+
+def _measure_clutter(frame: np.ndarray, geo: Geometry, t: int, t_alpha: _TargetAlpha | None) -> None:
+    """Records the clutter around the target every _CLUTTER_EVERY frames where it has a box and at least half
+    of it is visible. Makes no random draws."""
+    if t_alpha is not None and np.isfinite(geo.boxes[t, 0]) and geo.visible[t] >= 0.5 and t % _CLUTTER_EVERY == 0:
+        geo.clutter[t] = _clutter(frame, geo.boxes[t], t_alpha[2], t_alpha[0], t_alpha[1])
+
+
+def _add_noise(frame: np.ndarray, plan: ScenePlan, t: int, rng: np.random.Generator, buf: np.ndarray) -> None:
+    """Adds Gaussian sensor noise to ``frame`` in place, stronger in dim light. Random draws: one
+    ``rng.integers`` (the seed of OpenCV's generator for this frame), none when the plan has no noise."""
+    if plan.noise_sigma <= 0:
+        return
+    lighting = plan.lighting
+    sigma = plan.noise_sigma / math.sqrt(max(lighting.gain[t] if lighting else 1.0, 0.2))
+    # OpenCV's generator is 3x faster than numpy's here; seeded per frame, so still deterministic.
+    cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
+    cv2.randn(buf, (0.0, 0.0, 0.0), (sigma, sigma, sigma))
+    frame += buf
+
+
+def _encode(frame: np.ndarray, plan: ScenePlan, t: int) -> bytes:
+    """Frame t rounded to 8 bits and JPEG-encoded at the plan's quality. Makes no random draws."""
+    out = np.clip(frame + 0.5, 0, 255).astype(np.uint8)
+    ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(plan.jpeg_quality)])
+    if not ok:
+        raise RuntimeError(f"JPEG encoding failed for frame {t + 1} of {plan.name}")
+    return buf.tobytes()
+
+
+def _distractor_distances(plan: ScenePlan, homs: np.ndarray, geo: Geometry) -> None:
+    """Records, per frame with a box, the distance from the target to the nearest in-frame look-alike, in box
+    diagonals (inf: none in the frame). Makes no random draws."""
+    width, height = plan.intrinsics.width, plan.intrinsics.height
+    for d in plan.distractors:
+        for t in range(plan.frames):
+            if not np.isfinite(geo.boxes[t, 0]):
+                continue
+            p = project(homs[t], d.path.centre[t])[0]
+            if 0 <= p[0] < width and 0 <= p[1] < height:
+                diag = math.hypot(geo.boxes[t, 2], geo.boxes[t, 3])
+                geo.distractor_distance[t] = min(
+                    geo.distractor_distance[t], float(np.linalg.norm(p - geo.centre[t])) / diag
+                )
+
+
 def render(
     plan: ScenePlan,
     seed: int,
@@ -227,205 +486,48 @@ def render(
     keep_target_alpha: bool = False,
     noise: bool = True,
 ) -> Rendered:
-    """Renders every frame of ``plan``; ``seed`` drives the sensor noise only."""
+    """Renders every frame of ``plan``; ``seed`` drives the sensor noise only.
+
+    Per frame, in this order: the blurred ground, the camera's motion, the bystanders and look-alikes, the
+    target (geometry from its outline, pixels from its sprite), the occluders over it, its visibility and box,
+    the light, the clutter, the sensor noise and the JPEG. Then the distances to the look-alikes. The only
+    random draws are the noise seeds: one per frame, in frame order, when ``noise`` is on and the plan has any.
+    """
     intr = plan.intrinsics
     width, height, n = intr.width, intr.height, plan.frames
     homs = plan.camera.homographies(intr)
-    lighting = plan.lighting
     exposure = plan.exposure if plan.exposure is not None else np.zeros(n)
     rng = np.random.default_rng(seed)
-    target = plan.target
-    outline = target.sprite.outline
-    t_centres = target.path.centre
-
-    # Low-resolution grid for illumination, and the vignetting on it.
-    gw, gh = max(2, width // 8), max(2, height // 8)
-    gu, gv = np.meshgrid(np.linspace(0, width - 1, gw), np.linspace(0, height - 1, gh))
-    grid = np.stack([gu, gv], axis=-1).reshape(-1, 2)
-    rad2 = ((gu - (width - 1) / 2) ** 2 + (gv - (height - 1) / 2) ** 2) / (
-        ((width - 1) / 2) ** 2 + ((height - 1) / 2) ** 2
-    )
-    vignette = 1.0 - (lighting.vignette if lighting else 0.0) * rad2
-    wb = np.array(lighting.white_balance if lighting else (1.0, 1.0, 1.0), np.float64)
-    cam_grid = np.stack(
-        np.meshgrid(np.linspace(0.1, 0.9, 3) * (width - 1), np.linspace(0.1, 0.9, 3) * (height - 1)), -1
-    ).reshape(-1, 2)
-    centres_cam = plan.camera.aim - plan.camera.altitude[:, None] * np.array(
-        [
-            (lambda a: a[:2] / a[2])(gimbal_rotation(y, ti).T @ np.array([0.0, 0.0, 1.0]))
-            for y, ti in zip(plan.camera.yaw, plan.camera.tilt, strict=True)
-        ]
-    )
-
-    def light_at(t: int, world: np.ndarray) -> np.ndarray:
-        g = np.full(len(world), lighting.gain[t] if lighting else 1.0)
-        for c in lighting.clouds if lighting else ():
-            cc = np.asarray(c.centre) + np.asarray(c.velocity) * t
-            g *= 1.0 - c.depth * np.exp(-np.sum((world - cc) ** 2, axis=1) / (2 * c.sigma**2))
-        return g
-
-    geo = {
-        k: np.full(n, np.nan)
-        for k in (
-            "visible",
-            "in_frame",
-            "occluded",
-            "area",
-            "rotation",
-            "view_angle",
-            "blur_background",
-            "blur_background_angle",
-            "blur_target",
-            "blur_target_angle",
-            "illumination",
-            "camera_speed",
-            "camera_jerk",
-            "distractor_distance",
-            "clutter",
-        )
-    }
-    boxes = np.full((n, 4), np.nan)
-    full_boxes = np.full((n, 4), np.nan)
-    centre_img = np.zeros((n, 2))
+    shading = _Shading.of(plan.lighting, width, height)
+    below_camera = _below_camera(plan.camera)
+    geo = _blank_geometry(n)
     jpegs: list[bytes] = []
-    alphas: list[tuple[int, int, np.ndarray]] = []
+    alphas: list[_TargetAlpha] = []
     prev_disp = None
     noise_buf = np.empty((height, width, 3), np.float32)
-    ground_levels = plan.ground.levels
     for t in range(n):
-        hom = homs[t]
-        inv = np.linalg.inv(hom)
-        centre_ground = project(inv, np.array([[(width - 1) / 2, (height - 1) / 2]]))[0]
-        scale = local_scale(hom, centre_ground)
-        level = 1 if scale < 1.0 / 1.6 else 0
-        frame_u8 = cv2.warpPerspective(
-            ground_levels[level],
-            hom @ plan.ground.level_to_world(level),
-            (width, height),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REFLECT101,
-        )
-        bg_len, bg_ang = _kernel_of(_velocity(homs, centre_ground, t), exposure[t])
-        frame = blur(frame_u8, bg_len, bg_ang).astype(np.float32)
-        geo["blur_background"][t], geo["blur_background_angle"][t] = bg_len, bg_ang
-        if t > 0:
-            moved = project(hom, project(np.linalg.inv(homs[t - 1]), cam_grid)) - cam_grid
-            geo["camera_speed"][t] = float(np.linalg.norm(moved, axis=1).mean())
-            if prev_disp is not None:
-                geo["camera_jerk"][t] = float(np.linalg.norm(moved - prev_disp, axis=1).mean())
-            prev_disp = moved
-
+        inv = np.linalg.inv(homs[t])
+        frame = _ground_frame(plan, homs, inv, t, exposure[t], geo)
+        prev_disp = _camera_motion(homs, t, width, height, prev_disp, geo)
         for actor in (*plan.bystanders, *plan.distractors):
-            length, ang = _kernel_of(_velocity(homs, actor.path.centre, t), exposure[t])
-            got = _sprite_roi(actor, t, hom, width, height, math.ceil(length / 2) + 2)
-            if got:
-                x0, y0, roi = got
-                _composite(frame, x0, y0, blur(roi, length, ang, cv2.BORDER_CONSTANT))
-
-        # The target: geometry from its outline, pixels from its sprite.
-        s_img = hom @ target.sprite_to_world(t)
-        poly = project(s_img, outline)
-        full_area = polygon_area(poly)
-        clipped = clip_polygon(poly, -0.5, -0.5, width - 0.5, height - 0.5)
-        in_area = polygon_area(clipped)
-        w_s, h_s = target.sprite.size
-        cs = np.array([(w_s - 1) / 2, (h_s - 1) / 2])
-        c_img, ax_img = project(s_img, np.array([cs, cs + (1.0, 0.0)]))
-        centre_img[t] = c_img
-        geo["area"][t] = full_area
-        geo["in_frame"][t] = in_area / full_area if full_area > 0 else 0.0
-        geo["rotation"][t] = math.atan2(ax_img[1] - c_img[1], ax_img[0] - c_img[0])
-        geo["view_angle"][t] = math.atan2(np.linalg.norm(t_centres[t] - centres_cam[t]), plan.camera.altitude[t])
-        t_len, t_ang = _kernel_of(_velocity(homs, t_centres, t), exposure[t])
-        geo["blur_target"][t], geo["blur_target_angle"][t] = t_len, t_ang
-        t_alpha = None
-        got = _sprite_roi(target, t, hom, width, height, math.ceil(t_len / 2) + 2)
-        if got:
-            x0, y0, roi = got
-            placed = _composite(frame, x0, y0, blur(roi, t_len, t_ang, cv2.BORDER_CONSTANT))
-            if placed:
-                ys, xs, _ = placed
-                t_alpha = (
-                    xs.start,
-                    ys.start,
-                    roi[ys.start - y0 : ys.stop - y0, xs.start - x0 : xs.stop - x0, 3].copy(),
-                )
-        cover = np.zeros_like(t_alpha[2]) if t_alpha else None
-
-        for actor in plan.occluders:
-            length, ang = _kernel_of(_velocity(homs, actor.path.centre, t), exposure[t])
-            got = _sprite_roi(actor, t, hom, width, height, math.ceil(length / 2) + 2)
-            if not got:
-                continue
-            x0, y0, roi = got
-            placed = _composite(frame, x0, y0, blur(roi, length, ang, cv2.BORDER_CONSTANT))
-            if placed and t_alpha:
-                ys, xs, a = placed
-                tx, ty, ta = t_alpha
-                ox0, oy0 = max(xs.start, tx), max(ys.start, ty)
-                ox1, oy1 = min(xs.stop, tx + ta.shape[1]), min(ys.stop, ty + ta.shape[0])
-                if ox1 > ox0 and oy1 > oy0:
-                    c = cover[oy0 - ty : oy1 - ty, ox0 - tx : ox1 - tx]
-                    c += a[oy0 - ys.start : oy1 - ys.start, ox0 - xs.start : ox1 - xs.start] * (1.0 - c)
-
-        if t_alpha is not None and float(t_alpha[2].sum()) > 1e-6:
-            geo["occluded"][t] = float((t_alpha[2] * cover).sum() / t_alpha[2].sum())
-        occluded = 0.0 if math.isnan(geo["occluded"][t]) else geo["occluded"][t]
-        geo["visible"][t] = geo["in_frame"][t] * (1.0 - occluded)
-        if len(clipped) >= 3 and geo["visible"][t] >= MIN_VISIBLE:
-            lo, hi = clipped.min(axis=0), clipped.max(axis=0)
-            if hi[0] - lo[0] >= 1.0 and hi[1] - lo[1] >= 1.0:
-                boxes[t] = (lo[0] + 0.5, lo[1] + 0.5, hi[0] - lo[0], hi[1] - lo[1])
-                flo, fhi = poly.min(axis=0), poly.max(axis=0)
-                full_boxes[t] = (flo[0] + 0.5, flo[1] + 0.5, fhi[0] - flo[0], fhi[1] - flo[1])
+            _draw(frame, actor, homs, t, _actor_kernel(homs, actor, t, exposure[t]))
+        poly, clipped = _target_outline(plan, homs[t], t, below_camera, geo)
+        t_alpha = _draw_target(frame, plan.target, homs, t, exposure[t], geo)
+        cover = _draw_occluders(frame, plan.occluders, homs, t, exposure[t], t_alpha)
+        _visibility_and_box(geo, t, poly, clipped, t_alpha, cover)
         if keep_target_alpha:
             alphas.append(t_alpha if t_alpha else (0, 0, np.zeros((0, 0), np.float32)))
-
-        # Light: global gain, cloud shadows, vignetting, white balance.
-        shade = light_at(t, project(inv, grid)).reshape(gh, gw) * vignette
-        geo["illumination"][t] = float(light_at(t, t_centres[t : t + 1])[0]) * float(
-            1.0
-            - (lighting.vignette if lighting else 0.0)
-            * (
-                ((c_img[0] - (width - 1) / 2) ** 2 + (c_img[1] - (height - 1) / 2) ** 2)
-                / (((width - 1) / 2) ** 2 + ((height - 1) / 2) ** 2)
-            )
-        )
-        shade3 = (shade[..., None] * wb).astype(np.float32)
-        cv2.multiply(frame, cv2.resize(shade3, (width, height), interpolation=cv2.INTER_LINEAR), dst=frame)
-
-        if t_alpha is not None and np.isfinite(boxes[t, 0]) and geo["visible"][t] >= 0.5 and t % _CLUTTER_EVERY == 0:
-            geo["clutter"][t] = _clutter(frame, boxes[t], t_alpha[2], t_alpha[0], t_alpha[1])
-
-        if noise and plan.noise_sigma > 0:
-            sigma = plan.noise_sigma / math.sqrt(max(lighting.gain[t] if lighting else 1.0, 0.2))
-            # OpenCV's generator is 3x faster than numpy's here; seeded per frame, so still deterministic.
-            cv2.setRNGSeed(int(rng.integers(1, 2**31 - 1)))
-            cv2.randn(noise_buf, (0.0, 0.0, 0.0), (sigma, sigma, sigma))
-            frame += noise_buf
-        out = np.clip(frame + 0.5, 0, 255).astype(np.uint8)
-        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(plan.jpeg_quality)])
-        if not ok:
-            raise RuntimeError(f"JPEG encoding failed for frame {t + 1} of {plan.name}")
-        jpegs.append(buf.tobytes())
+        shading.apply(frame, t, inv)
+        geo.illumination[t] = shading.on_target(t, plan.target.path.centre[t : t + 1], geo.centre[t])
+        _measure_clutter(frame, geo, t, t_alpha)
+        if noise:
+            _add_noise(frame, plan, t, rng, noise_buf)
+        jpegs.append(_encode(frame, plan, t))
         if progress:
             progress(1)
-
-    # Similar objects: distance from the target to the nearest in-frame distractor, in box diagonals.
-    geo["distractor_distance"][:] = np.inf
-    for d in plan.distractors:
-        for t in range(n):
-            if not np.isfinite(boxes[t, 0]):
-                continue
-            p = project(homs[t], d.path.centre[t])[0]
-            if 0 <= p[0] < width and 0 <= p[1] < height:
-                diag = math.hypot(boxes[t, 2], boxes[t, 3])
-                geo["distractor_distance"][t] = min(
-                    geo["distractor_distance"][t], float(np.linalg.norm(p - centre_img[t])) / diag
-                )
-    geo["rotation"] = np.unwrap(geo["rotation"])
-    geometry = Geometry(boxes=boxes, full_boxes=full_boxes, centre=centre_img, **geo)
-    return Rendered(jpegs, geometry, alphas)
+    _distractor_distances(plan, homs, geo)
+    geo.rotation = np.unwrap(geo.rotation)
+    return Rendered(jpegs, geo, alphas)
 
 
 def decode(jpeg: bytes) -> np.ndarray:
