@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from bdtrack.config import TrackConfig
-from bdtrack.evaluation.benchmarks.realclips import load_realclips
+from bdtrack.data.benchmarks.realclips import load_realclips
 from bdtrack.evaluation.metrics import score_sequence
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.correlation import CorrelationTracker

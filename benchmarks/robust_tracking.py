@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.config import TrackConfig, apply_overrides
+from bdtrack.data.benchmarks.uav123 import load_uav123
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.uav123 import load_uav123
 from bdtrack.evaluation.calibration import calibrate_states, lost_precision_recall
 from bdtrack.evaluation.metrics import iou, score_sequence
 from bdtrack.models.checkpoint import load_model

@@ -18,11 +18,11 @@ from tests.data.fake_trees import (
 )
 
 from bdtrack.cli import data_check
+from bdtrack.data.benchmarks import BENCHMARKS
 from bdtrack.data.datasets import TRAIN_DATASETS, coco, folder, got10k, lasot, trackingnet, train_spec
 from bdtrack.data.datasets.common import SPLITS_DIR, FramePattern
 from bdtrack.data.datasets.source import SequenceSource, source_from_spec
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, all_datasets, get_dataset, resolve_root
-from bdtrack.evaluation.benchmarks import BENCHMARKS
 
 # ---------------------------------------------------------------------------------------------- splits
 
@@ -48,12 +48,12 @@ def test_registry_holds_the_adapters() -> None:
 
 def test_an_adapter_that_fails_to_import_is_not_hidden(monkeypatch: pytest.MonkeyPatch) -> None:
     """A broken benchmark package raises its ImportError, not "unknown dataset" with the name missing."""
-    monkeypatch.setitem(sys.modules, "bdtrack.evaluation.benchmarks", None)  # what a failed import leaves
-    with pytest.raises(ImportError, match=r"bdtrack\.evaluation\.benchmarks"):
+    monkeypatch.setitem(sys.modules, "bdtrack.data.benchmarks", None)  # what a failed import leaves
+    with pytest.raises(ImportError, match=r"bdtrack\.data\.benchmarks"):
         get_dataset("uav123")
-    with pytest.raises(ImportError, match=r"bdtrack\.evaluation\.benchmarks"):
+    with pytest.raises(ImportError, match=r"bdtrack\.data\.benchmarks"):
         train_spec("uav123")
-    with pytest.raises(ImportError, match=r"bdtrack\.evaluation\.benchmarks"):
+    with pytest.raises(ImportError, match=r"bdtrack\.data\.benchmarks"):
         all_datasets()
 
 

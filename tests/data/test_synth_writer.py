@@ -14,6 +14,7 @@ import skimage.data
 
 from bdtrack.cli.main import main
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.benchmarks.uav123 import load_uav123
 from bdtrack.data.synth import ATTRIBUTES, SynthError, generate_sequence, write_benchmark
 from bdtrack.data.synth.sources import (
     EXTENDED_TRAIN_SOURCES,
@@ -24,7 +25,6 @@ from bdtrack.data.synth.sources import (
     user_sources,
 )
 from bdtrack.data.synth.writer import SynthSettings
-from bdtrack.evaluation.benchmarks.uav123 import load_uav123
 
 SMALL = dict(size=(160, 96), frames=5)
 
@@ -171,7 +171,7 @@ def test_extended_photo_set_adds_train_photos_only() -> None:
 
 def test_no_training_photo_comes_from_the_real_footage_benchmark() -> None:
     """The clips of the real-footage benchmark (docs/realclips.md) are never a source of training pixels."""
-    from bdtrack.evaluation.benchmarks.realclips import read_annotations
+    from bdtrack.data.benchmarks.realclips import read_annotations
 
     anns = read_annotations()
     modules = {a.source.module for a in anns if not a.source.debian}

@@ -11,8 +11,8 @@ from tests.evaluation.eval_layouts import moving_square_benchmark, write_jpg, wr
 
 from bdtrack.cli import analyze
 from bdtrack.cli.options import UsageError
+from bdtrack.data.benchmarks import BENCHMARKS
 from bdtrack.evaluation import report
-from bdtrack.evaluation.benchmarks import BENCHMARKS
 from bdtrack.evaluation.metrics import score_sequence
 
 

@@ -13,7 +13,7 @@ from tests.conftest import tiny_model_config
 from tests.evaluation.eval_layouts import moving_square_benchmark
 
 from bdtrack.config import TrackConfig
-from bdtrack.evaluation.benchmarks import BENCHMARKS
+from bdtrack.data.benchmarks import BENCHMARKS
 from bdtrack.evaluation.calibrate import (
     EveryDepthEngine,
     calibrate,

@@ -12,9 +12,9 @@ from tests.evaluation.eval_layouts import moving_square_benchmark
 
 from bdtrack.cli import analyze
 from bdtrack.config import to_dict
+from bdtrack.data.benchmarks import BENCHMARKS
 from bdtrack.evaluation import depth, report
 from bdtrack.evaluation import results as rf
-from bdtrack.evaluation.benchmarks import BENCHMARKS
 from bdtrack.evaluation.bootstrap import paired_bootstrap
 from bdtrack.evaluation.costs import stage_macs
 from bdtrack.evaluation.metrics import score_sequence

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from tests.evaluation.eval_layouts import moving_square_benchmark
 
-from bdtrack.evaluation.benchmarks import BENCHMARKS
+from bdtrack.data.benchmarks import BENCHMARKS
 from bdtrack.evaluation.runner import (
     Job,
     TrackerSpec,

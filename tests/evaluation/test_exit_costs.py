@@ -12,9 +12,9 @@ from tests.conftest import tiny_model_config
 from tests.evaluation.eval_layouts import moving_square_benchmark
 
 from bdtrack.config import to_dict
+from bdtrack.data.benchmarks import BENCHMARKS
 from bdtrack.evaluation import report
 from bdtrack.evaluation import results as rf
-from bdtrack.evaluation.benchmarks import BENCHMARKS
 from bdtrack.evaluation.costs import StageMacs, frame_macs, gates_read, mean_frame_macs, stage_macs
 from bdtrack.evaluation.runner import Job, TrackerSpec, network_record, run_sequence, weights_fingerprint
 from bdtrack.models import build_model

@@ -98,7 +98,7 @@ def _sequences(args: argparse.Namespace, out: Path):
             f"{time.perf_counter() - t0:.1f} s; attributes: {flags}"
         )
         return [("demo", list(clip.frames), clip.boxes, None)]
-    from bdtrack.evaluation.benchmarks.realclips import load_realclips
+    from bdtrack.data.benchmarks.realclips import load_realclips
 
     sequences = load_realclips(out / "realclips_frames", "real")
     sequences = select_sequences(sequences, args.sequences, "the real targets of realclips")

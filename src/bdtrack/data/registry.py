@@ -1,7 +1,7 @@
 """Every dataset the package reads, by name: training sets and benchmarks, and where their roots are.
 
 Training adapters register in :data:`bdtrack.data.datasets.TRAIN_DATASETS`, benchmark loaders in
-:data:`bdtrack.evaluation.benchmarks.BENCHMARKS`. Each entry is a :class:`DatasetSpec`. Roots come from
+:data:`bdtrack.data.benchmarks.BENCHMARKS`. Each entry is a :class:`DatasetSpec`. Roots come from
 the config, the command line or ``$BDTRACK_DATA/<default_dir>``; never from a generated path file.
 """
 
@@ -96,11 +96,11 @@ class DatasetSpec:
 def catalogues() -> tuple[dict[str, DatasetSpec], dict[str, DatasetSpec]]:
     """The training adapters and the benchmark loaders: the one catalogue of datasets, in two views.
 
-    Imported when asked for, not at the top: the adapters import this module, and the benchmark loaders
-    live in ``evaluation/``, above ``data/``. An adapter that fails to import raises here.
+    Imported when asked for, not at the top: the adapters and the benchmark loaders import this module.
+    An adapter that fails to import raises here.
     """
+    from bdtrack.data.benchmarks import BENCHMARKS
     from bdtrack.data.datasets import TRAIN_DATASETS
-    from bdtrack.evaluation.benchmarks import BENCHMARKS
 
     return TRAIN_DATASETS, BENCHMARKS
 

@@ -1,5 +1,6 @@
-"""Evaluation: benchmark loaders, the one-pass runner, OpenCV peers, metrics under the field's conventions,
-reports and plots. See ``docs/evaluation.md``.
+"""Evaluation: the one-pass runner, OpenCV peers, metrics under the field's conventions,
+reports and plots. See ``docs/evaluation.md``. The benchmark loaders are datasets, in
+:mod:`bdtrack.data.benchmarks` (``BENCHMARKS``).
 
 ``from bdtrack.evaluation import analyze`` scores result folders as ``bdtrack analyze`` does (a
 :class:`~bdtrack.evaluation.analysis.Report`, whose methods write the tables and plots), and
@@ -7,9 +8,9 @@ reports and plots. See ``docs/evaluation.md``.
 :class:`~bdtrack.evaluation.eval_run.BenchmarkRun`). The names load on first use, so that importing one
 module of the package does not import the others.
 
-Modules: :mod:`~bdtrack.evaluation.benchmarks` (``BENCHMARKS``), :mod:`~bdtrack.evaluation.runner`
-(``evaluate``), :mod:`~bdtrack.evaluation.peers` (``OpenCVTracker``), :mod:`~bdtrack.evaluation.metrics`
-(``score_sequence``, ``summarize``, ``CONVENTIONS``), :mod:`~bdtrack.evaluation.results` (result files),
+Modules: :mod:`~bdtrack.evaluation.runner` (``evaluate``), :mod:`~bdtrack.evaluation.peers` (``OpenCVTracker``),
+:mod:`~bdtrack.evaluation.metrics` (``score_sequence``, ``summarize``, ``CONVENTIONS``),
+:mod:`~bdtrack.evaluation.results` (result files),
 :mod:`~bdtrack.evaluation.report` and :mod:`~bdtrack.evaluation.plots`, put together by
 :mod:`~bdtrack.evaluation.analysis` (``analyze``, ``Report``); for the exit policies
 :mod:`~bdtrack.evaluation.costs` (MACs per frame), :mod:`~bdtrack.evaluation.depth` (accuracy against depth

@@ -16,7 +16,7 @@ for training and for evaluation:
 
 * training (:func:`load`): the number of frames must equal the number of annotation rows;
 * evaluation and ``bdtrack data check`` (:func:`load_benchmark`, registered by
-  :mod:`bdtrack.evaluation.benchmarks.folder`): the frames are kept as they are, so that the check
+  :mod:`bdtrack.data.benchmarks.folder`): the frames are kept as they are, so that the check
   reports a sequence whose frame count differs from its rows and the runner fails it, instead of the
   whole tree failing to load. Nothing is dropped: the rule is the training one, one row per frame.
 """

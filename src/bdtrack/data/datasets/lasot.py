@@ -14,7 +14,7 @@ else the shipped 280), ``all`` (every ``<class>/<class>-<n>`` found under the ro
 of sequence names (``airplane-1``, one per line).
 
 One loader for both views, training (``lasot``) and evaluation (``lasot_test``, registered by
-:mod:`bdtrack.evaluation.benchmarks.lasot`), with one rule: every sequence of the split must be present,
+:mod:`bdtrack.data.benchmarks.lasot`), with one rule: every sequence of the split must be present,
 else loading stops naming the missing ones. A benchmark scored on part of its list would read as the full
 benchmark, and a training mixture would silently lose a part; ``split: all`` or a list file is the explicit
 way to use part of a tree.

@@ -15,16 +15,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
-from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
-from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import (
+from bdtrack.data.benchmarks.common import (
     check_official,
     list_frames,
     make_sequence,
     parse_lengths,
     read_attributes,
 )
+from bdtrack.data.frames import natural_key
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
+from bdtrack.data.sequence import Sequence
 
 ATTRIBUTES = ("SV", "ARV", "OCC", "DEF", "FCM", "IPR", "OPR", "OV", "BC", "SOA", "MB")
 

@@ -7,8 +7,7 @@ attributes) and whose ``check`` compares a tree with the official sequence lengt
 
 from __future__ import annotations
 
-from bdtrack.data.registry import DatasetSpec
-from bdtrack.evaluation.benchmarks import (
+from bdtrack.data.benchmarks import (
     dtb70,
     folder,
     got10k,
@@ -20,6 +19,7 @@ from bdtrack.evaluation.benchmarks import (
     uavtrack112,
     visdrone,
 )
+from bdtrack.data.registry import DatasetSpec
 
 BENCHMARKS: dict[str, DatasetSpec] = {
     spec.name: spec

@@ -15,10 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.benchmarks.common import check_count, list_frames, make_sequence, read_attributes
 from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_attributes
 
 ATTRIBUTES = ("FM", "LR", "LT", "ARC", "SV", "POC", "FOC", "CM", "OV", "IV", "LI", "VC", "SO")
 

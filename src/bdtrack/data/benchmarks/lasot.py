@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from bdtrack.data.benchmarks.common import check_count
 from bdtrack.data.datasets import lasot
 from bdtrack.data.registry import CheckReport, DatasetSpec
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count
 
 
 def load_lasot_test(root: Path, split: str = "test") -> list[Sequence]:

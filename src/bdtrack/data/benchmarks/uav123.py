@@ -25,16 +25,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
-from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
-from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import (
+from bdtrack.data.benchmarks.common import (
     check_official,
     make_sequence,
     numbered_frames,
     parse_lengths,
     read_attributes,
 )
+from bdtrack.data.frames import natural_key
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
+from bdtrack.data.sequence import Sequence
 
 ATTRIBUTES = ("SV", "ARC", "LR", "FM", "FOC", "POC", "OV", "BC", "IV", "VC", "CM", "SOB")
 EXTRA_ATTRIBUTES = ("MB",)

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.benchmarks.common import check_count, list_frames, make_sequence, read_column
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_column
 
 
 def _split_dir(root: Path, split: str) -> Path:

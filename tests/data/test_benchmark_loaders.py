@@ -7,9 +7,9 @@ import pytest
 from tests.evaluation.eval_layouts import boxes, write_jpg, write_rows
 
 from bdtrack.data.annotations import AnnotationError
+from bdtrack.data.benchmarks import BENCHMARKS
+from bdtrack.data.benchmarks.uav123 import UAV20L_LENGTHS, official_lengths, sequence_table
 from bdtrack.data.registry import CheckReport, DatasetLayoutError
-from bdtrack.evaluation.benchmarks import BENCHMARKS
-from bdtrack.evaluation.benchmarks.uav123 import UAV20L_LENGTHS, official_lengths, sequence_table
 
 NAN = np.nan
 
@@ -45,10 +45,10 @@ def test_uav123_tables_have_the_official_totals():
 
 
 def test_other_official_tables():
+    from bdtrack.data.benchmarks.dtb70 import DTB70_LENGTHS
+    from bdtrack.data.benchmarks.otb import official_lengths as otb_lengths
+    from bdtrack.data.benchmarks.uavdt import UAVDT_LENGTHS
     from bdtrack.data.datasets.lasot import test_list
-    from bdtrack.evaluation.benchmarks.dtb70 import DTB70_LENGTHS
-    from bdtrack.evaluation.benchmarks.otb import official_lengths as otb_lengths
-    from bdtrack.evaluation.benchmarks.uavdt import UAVDT_LENGTHS
 
     assert len(UAVDT_LENGTHS) == 50 and sum(UAVDT_LENGTHS.values()) == 37084
     assert len(DTB70_LENGTHS) == 70 and sum(DTB70_LENGTHS.values()) == 15777
@@ -311,8 +311,8 @@ def test_every_benchmark_names_the_problem_on_an_empty_tree(tmp_path, name):
 
 
 def test_check_official_names_the_first_few_of_each_problem():
+    from bdtrack.data.benchmarks.common import check_official
     from bdtrack.data.sequence import Sequence
-    from bdtrack.evaluation.benchmarks.common import check_official
 
     ones = np.ones((3, 4))
     seqs = [Sequence(f"s{i}", [], ones) for i in range(6)] + [Sequence(f"x{i}", [], ones) for i in range(10)]

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from bdtrack.data.annotations import read_boxes
+from bdtrack.data.benchmarks.common import check_count, list_frames, make_sequence, read_attributes
 from bdtrack.data.frames import natural_key
 from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import check_count, list_frames, make_sequence, read_attributes
 
 ATTRIBUTES = ("ARC", "BC", "CM", "FM", "FOC", "IV", "LR", "OV", "POC", "SOB", "SV", "VC")
 

@@ -20,15 +20,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from bdtrack.data.annotations import read_boxes
-from bdtrack.data.frames import natural_key
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
-from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.benchmarks.common import (
+from bdtrack.data.benchmarks.common import (
     check_official,
     frames_by_number,
     make_sequence,
     parse_table,
 )
+from bdtrack.data.frames import natural_key
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, DatasetSpec, load_each
+from bdtrack.data.sequence import Sequence
 
 # name → (first frame, last frame): pytracking's OTB special cases and the OTB configuration's end frames.
 OTB100_RANGES: dict[str, tuple[int, int]] = {}
