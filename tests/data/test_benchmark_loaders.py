@@ -288,6 +288,22 @@ def test_got10k_val_and_test(tmp_path):
     assert list(load("got10k_val", val)) == ["GOT-10k_Val_000001"]  # root = split folder
 
 
+def test_got10k_val_scores_neither_absent_nor_fully_covered_frames(tmp_path):
+    """The rule of the training view and of the official toolkit: cover 0 is not scored either."""
+    seq = tmp_path / "val" / "GOT-10k_Val_000001"
+    write_rows(seq / "groundtruth.txt", boxes(4))
+    (seq / "absence.label").write_text("0\n1\n0\n0\n")
+    (seq / "cover.label").write_text("8\n0\n0\n5\n")
+    (tmp_path / "val" / "list.txt").write_text("GOT-10k_Val_000001\n")
+    for i in range(1, 5):
+        write_jpg(seq / f"{i:08d}.jpg")
+    v = load("got10k_val", tmp_path)["GOT-10k_Val_000001"]
+    assert v.visible.tolist() == [True, False, False, True] and v.dataset == "got10k_val"
+    (seq / "cover.label").write_text("8\n0\n0\n")
+    with pytest.raises(DatasetLayoutError, match=r"cover.label has 3 values, expected 4 \(groundtruth.txt has 4"):
+        load("got10k_val", tmp_path)
+
+
 # ---------------------------------------------------------------------------------------------- folder
 
 

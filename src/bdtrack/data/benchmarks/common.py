@@ -78,16 +78,6 @@ def read_attributes(path: Path, names: Seq[str], extra: Seq[str] = (), where: st
     return {n: bool(v) for n, v in zip([*names, *extra], values, strict=False)}
 
 
-def read_column(path: Path, where: str) -> np.ndarray:
-    """A file of one number per line or per comma (LaSOT/GOT-10k label files) as a float array."""
-    text = path.read_text(encoding="utf-8", errors="replace")
-    parts = [p for p in _SPLIT.split(text.strip()) if p]
-    try:
-        return np.asarray([float(p) for p in parts], dtype=np.float64)
-    except ValueError:
-        raise AnnotationError(f"{where}: label file {path} is not a list of numbers") from None
-
-
 def make_sequence(
     name: str,
     frames: list[Path],
