@@ -9,8 +9,8 @@ import pytest
 
 from bdtrack.data.augment import flip_box, jitter_box, roll_crop, to_float_rgb
 from bdtrack.data.config import DataConfig, DatasetEntry
+from bdtrack.data.crops import box_to_crop, crop_window
 from bdtrack.data.processing import CropSettings, RejectedPair, grid_mask, jittered_crop, process_pair
-from bdtrack.tracking.crops import box_to_crop, crop_window
 
 RED, BLUE, GREY = (0, 0, 230), (230, 0, 0), 100  # BGR
 

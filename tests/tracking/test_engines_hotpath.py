@@ -5,9 +5,9 @@ import pytest
 from tests.conftest import tiny_model_config
 
 from bdtrack.config import TrackConfig
+from bdtrack.data.crops import crop_window, warp_crop
 from bdtrack.models import build_model
 from bdtrack.tracking import Tracker
-from bdtrack.tracking.crops import crop_window, warp_crop
 from bdtrack.tracking.frames import to_rgb
 
 
@@ -57,7 +57,7 @@ def test_the_crop_buffer_is_reused():
 
 
 def test_decode_gives_the_same_box_as_the_array_formula():
-    from bdtrack.tracking.crops import clip_box, cxcywh_norm_to_image
+    from bdtrack.data.crops import clip_box, cxcywh_norm_to_image
     from bdtrack.tracking.engine import EngineOutput
 
     tracker = Tracker.from_net(build_model(tiny_model_config()), TrackConfig.one_pass(), backend="torch")

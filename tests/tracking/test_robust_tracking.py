@@ -9,9 +9,9 @@ import torch
 from tests.conftest import tiny_model_config
 
 from bdtrack.config import ConfigError, TrackConfig, apply_overrides
+from bdtrack.data.crops import CropWindow, clip_box
 from bdtrack.models import build_model
 from bdtrack.tracking import Tracker
-from bdtrack.tracking.crops import CropWindow, clip_box
 from bdtrack.tracking.engine import EngineOutput
 
 

@@ -6,7 +6,7 @@ both on the full frames. Per crop (independent decisions for template and search
 size·exp(N(0,1)·scale) per side and centre + (U(0,1) − 0.5)·sqrt(w'·h')·centre, with w', h' the
 jittered size (pytracking's ``_get_jittered_box``).
 
-Boxes use the continuous convention of :mod:`bdtrack.tracking.crops` (a box covers [x, x + w)), so a
+Boxes use the continuous convention of :mod:`bdtrack.data.crops` (a box covers [x, x + w)), so a
 flip of an image of width W maps x to W − x − w. (pytracking flips corner pixel indices, x → W − 1 −
 (x + w): one pixel apart.) All random numbers come from the ``numpy.random.Generator`` passed in.
 """

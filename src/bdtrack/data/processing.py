@@ -1,7 +1,7 @@
 """From two frames and their boxes to one training pair: joint augmentation, jittered crops, per-crop
 augmentation and the validity checks (OSTrack's pipeline, kept by AVTrack; pytracking's ``STARKProcessing``).
 
-Crops use :mod:`bdtrack.tracking.crops` (``crop_window``, ``warp_crop``, ``box_to_crop``,
+Crops use :mod:`bdtrack.data.crops` (``crop_window``, ``warp_crop``, ``box_to_crop``,
 ``valid_mask``), the tracker's own geometry, so training and inference see the same crops. The GT box
 is mapped into the crop with the crop's true origin and divided by the crop side; it is not clipped
 (it may leave [0, 1] after jitter; the losses clamp it).
@@ -20,7 +20,7 @@ import numpy as np
 
 from bdtrack.data.augment import apply_joint, flip_box, flip_crop, jitter_box, roll_crop, roll_joint, to_float_rgb
 from bdtrack.data.config import DataConfig
-from bdtrack.tracking.crops import box_to_crop, crop_window, valid_mask, warp_crop
+from bdtrack.data.crops import box_to_crop, crop_window, valid_mask, warp_crop
 
 
 class RejectedPair(Exception):

@@ -27,11 +27,11 @@ import numpy as np
 import torch
 
 from bdtrack.config import TrackConfig
+from bdtrack.data.crops import crop_window
 from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
 from bdtrack.evaluation.metrics import Convention, get_convention, iou, score_sequence, summarize
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.exits import rule_depths
-from bdtrack.tracking.crops import crop_window
 from bdtrack.tracking.engine import EngineOutput, TorchEngine
 from bdtrack.tracking.tracker import Tracker
 from bdtrack.training.config import TrainConfig

@@ -206,7 +206,7 @@ def preprocessing(net: BDTrackNet) -> dict[str, Any]:
         "mean": list(IMAGENET_MEAN),
         "std": list(IMAGENET_STD),
         "crops": "template: side ceil(2 sqrt(wh)) around the first box -> template size; search: side "
-        "ceil(4 sqrt(wh)) around the previous box -> search size (bdtrack.tracking.crops, one affine warp)",
+        "ceil(4 sqrt(wh)) around the previous box -> search size (bdtrack.data.crops, one affine warp)",
         "trackervit": "trackervit.onnx takes OpenCV's blobs instead: NCHW float, BGR, each channel position "
         "normalised with the ImageNet RGB mean/std (cv2.TrackerVit's defaults); the BGR->RGB swap and that "
         "normalisation are folded into its patch embedding",

@@ -19,8 +19,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from bdtrack.data.crops import clip_box, crop_window, warp_crop
 from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
-from bdtrack.tracking.crops import clip_box, crop_window, warp_crop
 from bdtrack.tracking.frames import check_box, to_rgb
 from bdtrack.tracking.tracker import TrackResult
 

@@ -1,6 +1,6 @@
 """Calibration crops for the int8 graphs of :mod:`bdtrack.export.quantize`, cut as the tracker cuts them.
 
-The crops come from :mod:`bdtrack.tracking.crops`: the template around the first box of each sequence,
+The crops come from :mod:`bdtrack.data.crops`: the template around the first box of each sequence,
 search crops around the previous frame's box. The default calibration set is generated: sequences of the
 synthetic *train* split (:func:`bdtrack.data.synth.generate_sequence`), so no data is needed;
 :func:`calibration_crops` takes any sequences (a training split of the registry, a ``folder`` tree of your
@@ -16,8 +16,8 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from bdtrack.config import TrackConfig
+from bdtrack.data.crops import crop_window, warp_crop
 from bdtrack.export.quantize import CalibrationCrops, DeferredCrops
-from bdtrack.tracking.crops import crop_window, warp_crop
 from bdtrack.tracking.frames import to_rgb
 
 log = logging.getLogger(__name__)

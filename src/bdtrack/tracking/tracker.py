@@ -26,9 +26,9 @@ import numpy as np
 import torch
 
 from bdtrack.config import TrackConfig
+from bdtrack.data.crops import CropWindow, clip_box, crop_window, cxcywh_norm_to_image, warp_crop
 from bdtrack.models.head import hann_window
 from bdtrack.tracking.backend import BackendChoice, build_engine
-from bdtrack.tracking.crops import CropWindow, clip_box, crop_window, cxcywh_norm_to_image, warp_crop
 from bdtrack.tracking.engine import Engine, EngineOutput
 from bdtrack.tracking.engines_export import EXPORTED
 from bdtrack.tracking.frames import check_box, to_rgb

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from bdtrack.tracking.crops import (
+from bdtrack.data.crops import (
     box_from_crop,
     box_to_crop,
     clip_box,
