@@ -160,7 +160,7 @@ def test_safetensors_with_bad_json_metadata_names_the_file(tmp_path):
 
 
 def test_weights_may_name_a_run_folder(tmp_path):
-    from bdtrack.training.checkpoint import CHECKPOINT_DIR
+    from bdtrack.models.run_folder import CHECKPOINT_DIR, checkpoint_name
 
     run = tmp_path / "run"
     with pytest.raises(CheckpointError, match="does not exist"):
@@ -168,7 +168,7 @@ def test_weights_may_name_a_run_folder(tmp_path):
     (run / CHECKPOINT_DIR).mkdir(parents=True)
     with pytest.raises(CheckpointError, match=r"is a folder without a readable checkpoint in checkpoints/: pass"):
         load_model(run)
-    from bdtrack.training.checkpoint import capture_rng, checkpoint_name, save_training_checkpoint
+    from bdtrack.training.checkpoint import capture_rng, save_training_checkpoint
 
     nets = [build_model(tiny_model_config()) for _ in range(2)]  # two draws: different weights
     for step, net in enumerate(nets):

@@ -16,7 +16,7 @@ from bdtrack.config import to_dict
 from bdtrack.data.config import DatasetEntry
 from bdtrack.models import build_model
 from bdtrack.models.checkpoint import load_model, read_checkpoint
-from bdtrack.training.checkpoint import latest_checkpoint, list_checkpoints, load_training_checkpoint
+from bdtrack.models.run_folder import latest_checkpoint, list_checkpoints, load_training_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from tests.training.train_helpers import tiny_run
 from bdtrack.config import to_dict
 from bdtrack.data.config import DatasetEntry
 from bdtrack.models import build_model
-from bdtrack.training.checkpoint import latest_checkpoint, load_training_checkpoint
+from bdtrack.models.run_folder import latest_checkpoint, load_training_checkpoint
 from bdtrack.training.config import load_run_config
 from bdtrack.training.optim import param_groups
 

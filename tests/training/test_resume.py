@@ -12,16 +12,14 @@ import torch
 from tests.training.train_helpers import batch_source, replace_train, tiny_run
 
 from bdtrack.models.checkpoint import load_model, read_checkpoint
-from bdtrack.training.checkpoint import (
+from bdtrack.models.run_folder import (
     ResumeError,
-    capture_rng,
     checkpoint_name,
     latest_checkpoint,
     list_checkpoints,
     load_training_checkpoint,
-    prune_checkpoints,
-    restore_rng,
 )
+from bdtrack.training.checkpoint import capture_rng, prune_checkpoints, restore_rng
 from bdtrack.training.hooks import StopAtStep
 from bdtrack.training.runner import train_run
 

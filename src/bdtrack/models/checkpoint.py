@@ -29,6 +29,7 @@ from bdtrack._version import __version__
 from bdtrack.config import ModelConfig, from_dict, to_dict
 from bdtrack.models import build_model, model_config
 from bdtrack.models.bdtrack import BDTrackNet
+from bdtrack.models.run_folder import CHECKPOINT_DIR, latest_checkpoint
 from bdtrack.utils.io import atomic_write
 
 log = logging.getLogger(__name__)
@@ -165,8 +166,6 @@ def resolve_weights(path: str | Path) -> Path:
     """A checkpoint file; a training run folder stands for its newest readable checkpoint."""
     path = Path(path)
     if path.is_dir():
-        from bdtrack.training.checkpoint import CHECKPOINT_DIR, latest_checkpoint
-
         latest = latest_checkpoint(path)
         if latest is None:
             raise CheckpointError(

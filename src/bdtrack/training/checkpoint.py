@@ -14,15 +14,14 @@ A checkpoint is a plain dict (no pickled objects):
 
 Files live in ``RUN_DIR/checkpoints/ckpt_EEEE_SSSSSS.pt`` (epoch in progress, steps done in it) and are
 written atomically (temporary file, fsync, rename), so a run killed at any moment leaves the previous
-checkpoint intact.
+checkpoint intact. Reading them back (the folder's layout, ``load_training_checkpoint``,
+``latest_checkpoint``) is :mod:`bdtrack.models.run_folder`, since a run folder also serves as weights.
 """
 
 from __future__ import annotations
 
 import logging
-import pickle
 import random
-import re
 from pathlib import Path
 from typing import Any
 
@@ -31,21 +30,10 @@ import torch
 
 from bdtrack._version import __version__
 from bdtrack.config import to_dict
+from bdtrack.models.run_folder import CHECKPOINT_DIR, FORMAT, latest_checkpoint, list_checkpoints
 from bdtrack.utils.io import atomic_write
 
 log = logging.getLogger(__name__)
-
-FORMAT = "bdtrack-train"
-CHECKPOINT_DIR = "checkpoints"
-_NAME = re.compile(r"^ckpt_(\d{4,})_(\d{6,})\.pt$")
-
-
-class ResumeError(ValueError):
-    """A checkpoint that cannot be resumed from; the message names the file."""
-
-
-def checkpoint_name(epoch: int, step_in_epoch: int) -> str:
-    return f"ckpt_{epoch:04d}_{step_in_epoch:06d}.pt"
 
 
 # ------------------------------------------------------------------------------------------ RNG states
@@ -127,56 +115,6 @@ def save_training_checkpoint(
     return path
 
 
-def load_training_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Reads a training checkpoint (``weights_only=True``) and checks its format."""
-    path = Path(path)
-    if not path.is_file():
-        raise ResumeError(f"checkpoint {str(path)!r} does not exist")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError) as err:
-        raise ResumeError(f"checkpoint {str(path)!r} cannot be read: {type(err).__name__}: {err}") from None
-    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-        fmt = obj.get("format") if isinstance(obj, dict) else type(obj).__name__
-        raise ResumeError(
-            f"checkpoint {str(path)!r} has format {fmt!r}, not {FORMAT!r}: it cannot be resumed "
-            "(use --init-from to start a new run from its weights)"
-        )
-    missing = [
-        k
-        for k in ("state_dict", "optimizer", "scheduler", "epoch", "step_in_epoch", "global_step", "rng")
-        if k not in obj
-    ]
-    if missing:
-        raise ResumeError(f"checkpoint {str(path)!r} lacks {missing}")
-    return obj
-
-
-def list_checkpoints(run_dir: str | Path) -> list[tuple[int, int, Path]]:
-    """(epoch, step_in_epoch, path) of the run's checkpoints, oldest first (temporary files skipped)."""
-    folder = Path(run_dir) / CHECKPOINT_DIR
-    if not folder.is_dir():
-        return []
-    found = []
-    for p in folder.iterdir():
-        m = _NAME.match(p.name)
-        if m:
-            found.append((int(m.group(1)), int(m.group(2)), p))
-    return sorted(found)
-
-
-def latest_checkpoint(run_dir: str | Path) -> Path | None:
-    """The newest checkpoint of a run that reads back; unreadable newer ones are skipped with a warning."""
-    for _, _, path in reversed(list_checkpoints(run_dir)):
-        try:
-            load_training_checkpoint(path)
-        except ResumeError as err:
-            log.warning("skipping %s", err)
-            continue
-        return path
-    return None
-
-
 def prune_checkpoints(run_dir: str | Path, keep_last: int, keep_every_epochs: int) -> list[Path]:
     """Deletes all but the ``keep_last`` newest checkpoints, keeping end-of-epoch ones at multiples of
     ``keep_every_epochs``; returns what it deleted."""
@@ -205,7 +143,7 @@ def network_from_run(source: str | Path) -> tuple[torch.nn.Module, Path, dict[st
     if source.is_dir():
         ckpt = latest_checkpoint(source)
         if ckpt is None:
-            where = source / "checkpoints"
+            where = source / CHECKPOINT_DIR
             raise FileNotFoundError(f"run folder {str(source)!r} has no readable checkpoint in {where}")
     else:
         ckpt = source

@@ -16,13 +16,8 @@ from typing import Any
 
 import torch
 
-from bdtrack.training.checkpoint import (
-    CHECKPOINT_DIR,
-    capture_rng,
-    checkpoint_name,
-    prune_checkpoints,
-    save_training_checkpoint,
-)
+from bdtrack.models.run_folder import CHECKPOINT_DIR, checkpoint_name
+from bdtrack.training.checkpoint import capture_rng, prune_checkpoints, save_training_checkpoint
 from bdtrack.training.distributed import all_reduce_mean
 from bdtrack.training.loop import HookBase, StopTraining
 from bdtrack.utils.io import atomic_write_text

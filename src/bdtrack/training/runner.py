@@ -30,16 +30,16 @@ import torch
 from bdtrack.config import ConfigError, dump_yaml, to_dict
 from bdtrack.models import build_model
 from bdtrack.models.bdtrack import BDTrackNet
-from bdtrack.training import distributed as dist_utils
-from bdtrack.training.actor import BDTrackActor, TrainingModel
-from bdtrack.training.checkpoint import (
+from bdtrack.models.run_folder import (
     CHECKPOINT_DIR,
     ResumeError,
     latest_checkpoint,
     list_checkpoints,
     load_training_checkpoint,
-    restore_rng,
 )
+from bdtrack.training import distributed as dist_utils
+from bdtrack.training.actor import BDTrackActor, TrainingModel
+from bdtrack.training.checkpoint import restore_rng
 from bdtrack.training.config import RunConfig
 from bdtrack.training.hooks import CheckpointHook, MetricsHook, truncate_metrics
 from bdtrack.training.loop import BatchSource, HookBase, Trainer
