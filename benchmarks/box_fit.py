@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bdtrack.data.registry import DatasetLayoutError, load_dataset
+from bdtrack.data.catalog import load_dataset
+from bdtrack.data.registry import DatasetLayoutError
 from bdtrack.data.sequence import valid_boxes
 from bdtrack.evaluation import results as rf
 from bdtrack.evaluation.metrics import centers, iou

@@ -19,14 +19,14 @@ _LAZY = {
     "TrackConfig": "bdtrack.config",
     "TrackerSpec": "bdtrack.evaluation.runner",
     "evaluate": "bdtrack.evaluation.runner",
-    "load_dataset": "bdtrack.data.registry",
+    "load_dataset": "bdtrack.data.catalog",
 }
 
 __all__ = ["TrackConfig", "TrackResult", "Tracker", "TrackerSpec", "__version__", "evaluate", "load_dataset"]
 
 if TYPE_CHECKING:
     from bdtrack.config import TrackConfig
-    from bdtrack.data.registry import load_dataset
+    from bdtrack.data.catalog import load_dataset
     from bdtrack.evaluation.runner import TrackerSpec, evaluate
     from bdtrack.tracking.tracker import Tracker, TrackResult
 

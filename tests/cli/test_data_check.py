@@ -8,7 +8,7 @@ import pytest
 from tests.evaluation.eval_layouts import boxes, moving_square_benchmark, write_jpg, write_rows
 
 from bdtrack.cli import data_check
-from bdtrack.data.registry import all_datasets
+from bdtrack.data.catalog import all_datasets
 
 
 def check(argv):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -19,10 +20,11 @@ from tests.data.fake_trees import (
 
 from bdtrack.cli import data_check
 from bdtrack.data.benchmarks import BENCHMARKS
-from bdtrack.data.datasets import TRAIN_DATASETS, coco, folder, got10k, lasot, trackingnet, train_spec
+from bdtrack.data.catalog import all_datasets, train_spec
+from bdtrack.data.datasets import TRAIN_DATASETS, coco, folder, got10k, lasot, trackingnet
 from bdtrack.data.datasets.common import SPLITS_DIR, FramePattern
 from bdtrack.data.datasets.source import SequenceSource, source_from_spec
-from bdtrack.data.registry import CheckReport, DatasetLayoutError, all_datasets, get_dataset, resolve_root
+from bdtrack.data.registry import CheckReport, DatasetLayoutError, resolve_root
 
 # ---------------------------------------------------------------------------------------------- splits
 
@@ -47,14 +49,12 @@ def test_registry_holds_the_adapters() -> None:
 
 
 def test_an_adapter_that_fails_to_import_is_not_hidden(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A broken benchmark package raises its ImportError, not "unknown dataset" with the name missing."""
+    """A broken benchmark package raises its ImportError, not "unknown dataset" with the name missing:
+    the catalogue, which every look-up (get_dataset, train_spec, all_datasets) goes through, fails."""
     monkeypatch.setitem(sys.modules, "bdtrack.data.benchmarks", None)  # what a failed import leaves
+    monkeypatch.delitem(sys.modules, "bdtrack.data.catalog")
     with pytest.raises(ImportError, match=r"bdtrack\.data\.benchmarks"):
-        get_dataset("uav123")
-    with pytest.raises(ImportError, match=r"bdtrack\.data\.benchmarks"):
-        train_spec("uav123")
-    with pytest.raises(ImportError, match=r"bdtrack\.data\.benchmarks"):
-        all_datasets()
+        importlib.import_module("bdtrack.data.catalog")
 
 
 # ---------------------------------------------------------------------------------------------- GOT-10k

@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from bdtrack.data.registry import get_dataset, resolve_root
+    from bdtrack.data.catalog import get_dataset
+    from bdtrack.data.registry import resolve_root
     from bdtrack.evaluation.calibrate import calibrate, save_calibrated
     from bdtrack.models.checkpoint import load_model, read_checkpoint
     from bdtrack.utils.env import resolve_device

@@ -1,6 +1,6 @@
 """``bdtrack data check NAME ROOT``: does a dataset tree have the layout its loader expects?
 
-Works for every name in :func:`bdtrack.data.registry.all_datasets` (training sets and benchmarks). The
+Works for every name in :func:`bdtrack.data.catalog.all_datasets` (training sets and benchmarks). The
 generic part: the annotations parse, every sequence has as many frames as boxes, every frame file
 exists, the first and last frame of each sequence decode (``--decode all``: every frame; a truncated
 JPEG counts as undecodable), sequence names are unique and stay inside a results folder, invalid rows
@@ -55,7 +55,8 @@ def check_tree(
     from tqdm import tqdm
 
     from bdtrack.data.annotations import AnnotationError
-    from bdtrack.data.registry import CheckReport, DatasetLayoutError, collect_problems, get_dataset, resolve_root
+    from bdtrack.data.catalog import get_dataset
+    from bdtrack.data.registry import CheckReport, DatasetLayoutError, collect_problems, resolve_root
     from bdtrack.data.sequence import FrameReadError, length_mismatch, read_frame
     from bdtrack.evaluation.results import check_names
 
@@ -104,7 +105,7 @@ def check_tree(
 
 
 def run(args: argparse.Namespace) -> int:
-    from bdtrack.data.registry import all_datasets
+    from bdtrack.data.catalog import all_datasets
 
     if args.list or not args.name:
         for name, spec in sorted(all_datasets().items()):

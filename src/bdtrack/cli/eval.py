@@ -154,7 +154,8 @@ def _sigterm_exits(out) -> Iterator[None]:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from bdtrack.data.registry import get_dataset, resolve_root
+    from bdtrack.data.catalog import get_dataset
+    from bdtrack.data.registry import resolve_root
     from bdtrack.evaluation.eval_run import run_benchmark
     from bdtrack.evaluation.runner import parse_shard
     from bdtrack.utils.threads import resolve_threads

@@ -43,7 +43,8 @@ def tracker_name(folder: Path, dataset: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bdtrack.data.registry import get_dataset, resolve_root
+    from bdtrack.data.catalog import get_dataset
+    from bdtrack.data.registry import resolve_root
     from bdtrack.evaluation.overlay import contact_sheet, write_video
     from bdtrack.evaluation.results import find_result, read_result
 

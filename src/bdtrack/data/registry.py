@@ -1,8 +1,9 @@
-"""Every dataset the package reads, by name: training sets and benchmarks, and where their roots are.
+"""What every dataset loader is and shares: :class:`DatasetSpec`, its layout error, the loop over
+sequences, the check report, and where a dataset's root is.
 
-Training adapters register in :data:`bdtrack.data.datasets.TRAIN_DATASETS`, benchmark loaders in
-:data:`bdtrack.data.benchmarks.BENCHMARKS`. Each entry is a :class:`DatasetSpec`. Roots come from
-the config, the command line or ``$BDTRACK_DATA/<default_dir>``; never from a generated path file.
+The loaders (``data/datasets/``, ``data/benchmarks/``) import this module; the catalogue of them by name
+is :mod:`bdtrack.data.catalog`. Roots come from the config, the command line or
+``$BDTRACK_DATA/<default_dir>``; never from a generated path file.
 """
 
 from __future__ import annotations
@@ -93,32 +94,6 @@ class DatasetSpec:
     cache_root: bool = False
 
 
-def catalogues() -> tuple[dict[str, DatasetSpec], dict[str, DatasetSpec]]:
-    """The training adapters and the benchmark loaders: the one catalogue of datasets, in two views.
-
-    Imported when asked for, not at the top: the adapters and the benchmark loaders import this module.
-    An adapter that fails to import raises here.
-    """
-    from bdtrack.data.benchmarks import BENCHMARKS
-    from bdtrack.data.datasets import TRAIN_DATASETS
-
-    return TRAIN_DATASETS, BENCHMARKS
-
-
-def all_datasets() -> dict[str, DatasetSpec]:
-    """Training datasets and benchmarks together (benchmarks win on a name clash: ``folder``'s evaluation
-    view, which keeps a sequence whose frame count differs from its rows for the check to report)."""
-    train, benchmarks = catalogues()
-    return {**train, **benchmarks}
-
-
-def get_dataset(name: str) -> DatasetSpec:
-    specs = all_datasets()
-    if name not in specs:
-        raise DatasetLayoutError(f"unknown dataset {name!r}; known: {', '.join(sorted(specs))}")
-    return specs[name]
-
-
 def resolve_root(spec: DatasetSpec, root: str | Path | None, where: str = "--root") -> Path:
     """The dataset root: ``root`` if given, else ``$BDTRACK_DATA/<default_dir>``."""
     if root:
@@ -138,8 +113,3 @@ def resolve_root(spec: DatasetSpec, root: str | Path | None, where: str = "--roo
     if not path.is_dir():
         raise DatasetLayoutError(f"root {str(path)!r} of dataset {spec.name!r} (from {source}) is not a folder")
     return path
-
-
-def load_dataset(name: str, root: str | Path | None = None, split: str | None = None) -> list[Sequence]:
-    spec = get_dataset(name)
-    return spec.load(resolve_root(spec, root), split if split is not None else spec.splits[0])

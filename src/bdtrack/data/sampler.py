@@ -28,8 +28,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from bdtrack.data.catalog import train_spec
 from bdtrack.data.config import DataConfig, DatasetEntry
-from bdtrack.data.datasets import source_from_spec, train_spec
+from bdtrack.data.datasets import source_from_spec
 from bdtrack.data.datasets.source import PairSource
 from bdtrack.data.processing import RejectedPair, process_pair
 from bdtrack.data.registry import resolve_root

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bdtrack.data.registry import load_dataset
+from bdtrack.data.catalog import load_dataset
 from bdtrack.evaluation import depth, report
 from bdtrack.evaluation.metrics import DEFAULT_CONVENTION, Convention, get_convention
 from bdtrack.evaluation.report import TrackerScore

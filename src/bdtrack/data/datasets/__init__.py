@@ -1,4 +1,4 @@
-"""Training-set adapters by name, and the look-up the pair sampler uses.
+"""Training-set adapters by name (the catalogue of every dataset is :mod:`bdtrack.data.catalog`).
 
 Each adapter turns a dataset tree in its published layout into :class:`bdtrack.data.sequence.Sequence`
 objects (``load(root, split)``), marks absent or invalid boxes through ``Sequence.visible`` and raises
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from bdtrack.data.datasets import coco, folder, got10k, lasot, trackingnet
 from bdtrack.data.datasets.source import PairSource, TrainDatasetSpec, source_from_spec
-from bdtrack.data.registry import DatasetLayoutError, DatasetSpec, catalogues
+from bdtrack.data.registry import DatasetSpec
 
 TRAIN_DATASETS: dict[str, DatasetSpec] = {
     "got10k": TrainDatasetSpec(
@@ -58,19 +58,4 @@ TRAIN_DATASETS: dict[str, DatasetSpec] = {
 }
 
 
-def train_spec(name: str) -> DatasetSpec:
-    """The adapter for ``name``: a training adapter, else a benchmark loader (e.g. ``uav123``).
-
-    Benchmark trees in their own layout (such as the synthetic UAV123-layout train split) are used for
-    training through the benchmark's loader (:func:`~bdtrack.data.registry.catalogues`).
-    """
-    train, benchmarks = catalogues()
-    if name in train:
-        return train[name]
-    if name in benchmarks:
-        return benchmarks[name]
-    known = sorted(set(train) | set(benchmarks))
-    raise DatasetLayoutError(f"unknown training dataset {name!r}; known: {', '.join(known)}")
-
-
-__all__ = ["TRAIN_DATASETS", "PairSource", "TrainDatasetSpec", "source_from_spec", "train_spec"]
+__all__ = ["TRAIN_DATASETS", "PairSource", "TrainDatasetSpec", "source_from_spec"]
