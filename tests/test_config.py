@@ -72,5 +72,5 @@ def test_track_config_layers_package_model_changes_and_overrides():
     assert (cfg.lost_threshold, cfg.size_lr, str(cfg.exit_policy)) == (0.3, 0.2, "full")
     assert cfg.uncertain_threshold == TrackConfig().uncertain_threshold  # not stored: the package default
     assert stored == {"lost_threshold": 0.3, "size_lr": 0.5}  # not changed in place
-    with pytest.raises(ConfigError, match="track.size_lr=1.5 must lie in"):
+    with pytest.raises(ConfigError, match=r"track\.size_lr=1\.5 must lie in"):
         track_config(stored, ["size_lr=1.5"])
