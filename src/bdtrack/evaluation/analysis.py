@@ -24,8 +24,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import bdtrack.evaluation.depth as depth
+import bdtrack.evaluation.report as report
 from bdtrack.data.catalog import load_dataset
-from bdtrack.evaluation import depth, report
 from bdtrack.evaluation.metrics import DEFAULT_CONVENTION, Convention, get_convention
 from bdtrack.evaluation.report import TrackerScore
 from bdtrack.utils.io import atomic_write_text

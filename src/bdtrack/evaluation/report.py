@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+import bdtrack.evaluation.results as rf
 from bdtrack.data.sequence import Sequence, valid_boxes
-from bdtrack.evaluation import results as rf
 from bdtrack.evaluation.metrics import (
     Convention,
     SequenceScore,

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+import bdtrack.evaluation.results as rf
 from bdtrack.data.sequence import Sequence, length_mismatch, read_frame, valid_boxes
-from bdtrack.evaluation import results as rf
 from bdtrack.utils.threads import default_threads
 
 log = logging.getLogger(__name__)
