@@ -30,7 +30,7 @@ import torch
 
 from bdtrack._version import __version__
 from bdtrack.config import to_dict
-from bdtrack.models.run_folder import CHECKPOINT_DIR, FORMAT, latest_checkpoint, list_checkpoints
+from bdtrack.models.run_folder import FORMAT, list_checkpoints
 from bdtrack.utils.io import atomic_write
 
 log = logging.getLogger(__name__)
@@ -135,22 +135,12 @@ def network_from_run(source: str | Path) -> tuple[torch.nn.Module, Path, dict[st
         ``(net, checkpoint_path, metadata)``: the network in eval mode, the file it came from, and
         ``trained_epoch`` / ``trained_global_step`` where the checkpoint records them.
     """
-    from bdtrack.config import ModelConfig, from_dict
-    from bdtrack.models import build_model
-    from bdtrack.models.checkpoint import CheckpointError, load_state, read_checkpoint
+    from bdtrack.models.checkpoint import CheckpointError, load_model, read_checkpoint, resolve_weights
 
-    source = Path(source)
-    if source.is_dir():
-        ckpt = latest_checkpoint(source)
-        if ckpt is None:
-            where = source / CHECKPOINT_DIR
-            raise FileNotFoundError(f"run folder {str(source)!r} has no readable checkpoint in {where}")
-    else:
-        ckpt = source
-    state, cfg_dict, meta = read_checkpoint(ckpt)
+    ckpt = resolve_weights(source)  # a run folder: its newest readable checkpoint
+    _, cfg_dict, meta = read_checkpoint(ckpt)
     if cfg_dict is None:
         raise CheckpointError(f"checkpoint {str(ckpt)!r} carries no model config; it is not a bdtrack checkpoint")
-    net = build_model(from_dict(ModelConfig, cfg_dict, where=f"model config in {ckpt}"))
-    load_state(net, state, ckpt, strict=True)
+    net = load_model(ckpt)
     trained = {f"trained_{key}": meta[key] for key in ("epoch", "global_step") if key in meta}
     return net.eval(), ckpt, trained
