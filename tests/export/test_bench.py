@@ -173,3 +173,26 @@ def test_a_cnn_stem_gets_its_own_row():
     summary = row.summary()
     assert summary["track_ms"]["median"] == sorted(row.track_ms)[1] and summary["track_ms"]["n"] == 3
     assert summary["fps"] == pytest.approx(1000 / sorted(row.track_ms)[1]) and "exit_hist" not in summary
+
+
+def test_rows_say_how_often_redetection_ran_and_time_one_whole_frame_search(tmp_path):
+    net = build_model(tiny_model_config())
+
+    def bench(*overrides):
+        cfg = BenchConfig(
+            frames=3, warmup=1, size=(360, 640), backends=("torch",), precisions=("fp32",), policies=("full",),
+            sweep=False, opencv=(), peak_size=64, peak_repeats=1, track_overrides=overrides,
+        )  # fmt: skip
+        return run_bench(net, cfg)
+
+    # Always lost (every score is below 1): every timed frame re-detects; never lost: none does.
+    lost, held = bench("lost_threshold=1.0", "uncertain_threshold=1.0"), bench("lost_threshold=0.0")
+    assert lost["rows"][0]["redetect_share"] == 1.0 and held["rows"][0]["redetect_share"] == 0.0
+    assert lost["track_overrides"] == ["lost_threshold=1.0", "uncertain_threshold=1.0"]
+    # The clip's 64×48 target: search side ceil(4·sqrt(64·48)) = 222 px, tiles overlapping by a quarter
+    # (stride 166.5) over 640×360: ceil(418 / 166.5) + 1 = 4 across, ceil(138 / 166.5) + 1 = 2 down.
+    row = held["rows"][0]
+    assert row["whole_frame_tiles"] == 8 and row["whole_frame_search_ms"] > 0
+    table = format_table(lost)
+    assert "(re-detection on 100% of frames)" in table and "torch fp32" in table.split("whole-frame search")[1]
+    assert "track overrides: lost_threshold=1.0 uncertain_threshold=1.0" in table

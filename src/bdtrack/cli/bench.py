@@ -10,6 +10,7 @@ from bdtrack.cli.options import (
     add_export_dir_argument,
     add_model_argument,
     add_threads_argument,
+    add_track_override_argument,
 )
 
 
@@ -82,6 +83,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="auto",
         help="time the bf16 rows: auto (default) where the runtime has bf16 on this CPU, yes always, no never",
     )
+    add_track_override_argument(p, "the timed trackers")
     p.add_argument("--no-sweep", action="store_true", help="skip the openvino fixed:k row of every exit depth")
     p.add_argument("--no-opencv", action="store_true", help="skip KCF and CSRT")
     add_export_dir_argument(p)
@@ -128,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         opencv=() if args.no_opencv else ("KCF", "CSRT"),
         export_dir=args.export_dir,
         bf16=args.bf16,
+        track_overrides=tuple(args.override),
     )
     result = run_bench(net, cfg, progress=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
     result["weights"] = weights

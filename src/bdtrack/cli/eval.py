@@ -27,6 +27,7 @@ from bdtrack.cli.options import (
     add_exit_policy_argument,
     add_progress_argument,
     add_threads_argument,
+    add_track_override_argument,
     add_tracker_argument,
     check_network_options,
     positive_int,
@@ -54,14 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_tracker_argument(p)
     add_checkpoint_arguments(p)
     add_exit_policy_argument(p)
-    p.add_argument(
-        "-o",
-        "--override",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="TrackConfig override, e.g. -o search_factor=4.5 (repeatable)",
-    )
+    add_track_override_argument(p)
     add_device_argument(p)
     add_backend_arguments(p)
     p.add_argument(

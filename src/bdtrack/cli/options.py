@@ -218,6 +218,20 @@ def add_exit_policy_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_track_override_argument(p: argparse.ArgumentParser, of: str = "the tracker") -> None:
+    """``-o/--override KEY=VALUE`` (repeatable, into ``args.override``): TrackConfig values on top of the
+    weights' own tracking defaults."""
+    p.add_argument(
+        "-o",
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"TrackConfig override of {of}, on top of the weights' tracking defaults, e.g. -o redetect=false "
+        "(repeatable)",
+    )
+
+
 def add_dataset_arguments(p: argparse.ArgumentParser, dataset_help: str) -> None:
     """``--dataset`` (required), ``--root`` and ``--split`` of one benchmark, as ``get_dataset`` takes them."""
     p.add_argument("--dataset", required=True, help=dataset_help)

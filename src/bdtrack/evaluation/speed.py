@@ -35,10 +35,12 @@ import numpy as np
 import torch
 
 from bdtrack.config import ExitPolicy, TrackConfig, parse_exit_policy, track_config
+from bdtrack.data.crops import warp_crop
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.profile import exit_depths, macs_at_depth
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
+from bdtrack.tracking.frames import to_rgb
 from bdtrack.tracking.tracker import Tracker
 from bdtrack.utils.env import TORCH_NO_BF16, torch_cpu_bf16
 
@@ -340,8 +342,10 @@ def _stats(ms: list[float]) -> dict[str, float]:
 def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, warmup: int, row: Row) -> Row:
     """Runs ``clip`` (its first frame starts the track); records frames after ``warmup``."""
     tracker.initialize(clip.frame(0), clip.box(0))
+    searching = 0  # timed frames that ran re-detection (the track was lost when the frame came)
     for i in range(1, len(clip)):
         frame = clip.frame(i)
+        lost = tracker.state == "lost" and tracker.config.redetect
         t0 = time.perf_counter()
         res = tracker.track(frame)
         dt = time.perf_counter() - t0
@@ -350,7 +354,25 @@ def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, w
             row.net_ms.append(timed.times[-1] * 1e3)
             row.exit_layers.append(res.exit_layer)
             row.boxes.append(res.box)
+            searching += lost
+    row.extra["redetect_share"] = searching / max(len(row.track_ms), 1)
     return row
+
+
+def time_whole_frame_search(tracker: Tracker, clip: MovingTargetClip, runs: int = 5) -> dict[str, float]:
+    """Median ms of one whole-frame search of a clip frame as re-detection runs it (every tile of
+    :meth:`Tracker.search_tiles` cropped, then one batch through the engine), with the track started on
+    the clip's first box; and the tile count."""
+    tracker.initialize(clip.frame(0), clip.box(0))
+    frame = clip.frame(1)
+    image = to_rgb(frame, tracker.config.color, "frame")
+    tiles = tracker.search_tiles(image.shape[:2])
+    times = []
+    for _ in range(runs + 1):  # the first one warms up the batch shape
+        t0 = time.perf_counter()
+        tracker.engine.run_batch(np.stack([warp_crop(image, w) for w in tiles]))
+        times.append((time.perf_counter() - t0) * 1e3)
+    return {"whole_frame_search_ms": statistics.median(times[1:]), "whole_frame_tiles": len(tiles)}
 
 
 def time_cnn_stem(net: BDTrackNet, frames: int, warmup: int) -> Row:
@@ -419,6 +441,8 @@ class BenchConfig:
     peak_repeats: int = 12
     # Whether to time bf16 (rows and peaks): auto asks each runtime (bf16_support), yes always, no never.
     bf16: str = "auto"
+    # TrackConfig ``key=value`` overrides of the timed trackers, on top of the weights' own defaults.
+    track_overrides: tuple[str, ...] = ()
 
 
 def _engine(net: BDTrackNet, backend: str, precision: str, policy: ExitPolicy, threads: int, export_dir: str | None):
@@ -449,6 +473,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     if cfg.sweep and net.exit_gates is not None and "openvino" in cfg.backends:
         prec = "bf16" if bf16["openvino"] and "bf16" in cfg.precisions else "fp32"
         plan += [("openvino", prec, ExitPolicy("fixed", k)) for k in exit_depths(net) if k != net.cfg.depth]
+    sizes = (net.cfg.template_size, net.cfg.search_size)
     rows: list[Row] = []
     for backend, precision, policy in plan:
         name = f"{backend} {precision} {policy}"
@@ -473,9 +498,12 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             rows.append(row)
             continue
         timed = TimedEngine(engine)
-        config = track_config(net.track_defaults, exit_policy=policy)  # the tracker a user of these weights gets
+        # The tracker a user of these weights gets, with the bench's track overrides on top.
+        config = track_config(net.track_defaults, cfg.track_overrides, exit_policy=policy)
         tracker = Tracker(timed, config, net.cfg.template_size, net.cfg.search_size)
         time_tracker(tracker, timed, clip, cfg.warmup, row)
+        if policy == policies[0]:
+            row.extra.update(time_whole_frame_search(Tracker(engine, config, *sizes), clip))
         compiled = getattr(getattr(engine, "runtime", None), "effective_precision", None)
         if compiled and compiled != precision:  # OpenVINO with --bf16 yes where it has no bf16
             row.extra["compiled_as"] = compiled
@@ -513,6 +541,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         "matmul_peak_tflops": peak,
         "matmul_peak_size": cfg.peak_size,
         "bf16_timed": bf16,
+        "track_overrides": list(cfg.track_overrides),
         "rows": [r.summary() for r in rows],
     }
 
@@ -561,8 +590,22 @@ def format_table(result: dict[str, Any]) -> str:
             else "-"
         )
         name = f"{r['name']} (compiled as {r['compiled_as']})" if "compiled_as" in r else r["name"]
+        if r.get("redetect_share"):
+            name += f" (re-detection on {100 * r['redetect_share']:.0f}% of frames)"
         lines.append(
             f"| {name} | {net} | {ms(r['track_ms'])} | {r['fps']:.1f} | {around} | {exit_mean} | "
             f"{hist} | {share} | {agree} |"
         )
+    searches = [r for r in result["rows"] if "whole_frame_search_ms" in r]
+    if searches:
+        lines.append("")
+        lines.append(
+            "one whole-frame search of re-detection (all tiles, one batch): "
+            + "; ".join(
+                f"{r['backend']} {r['precision']} {r['whole_frame_search_ms']:.1f} ms ({r['whole_frame_tiles']} tiles)"
+                for r in searches
+            )
+        )
+    if result.get("track_overrides"):
+        lines.append(f"track overrides: {' '.join(result['track_overrides'])}")
     return "\n".join(lines)
