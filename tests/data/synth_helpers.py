@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import math
 
 import numpy as np
@@ -76,3 +78,35 @@ def line(frames: int, start: tuple[float, float], step: tuple[float, float]) -> 
 
 def tilted_camera(frames: int, intr_focal: float, yaw_deg: float = 30.0, tilt_deg: float = 15.0) -> CameraTrack:
     return CameraTrack.static(frames, (0.0, 0.0), intr_focal, math.radians(yaw_deg), math.radians(tilt_deg))
+
+
+# ---------------------------------------------------------------- hashes of generator output
+
+
+def _feed(h, obj) -> None:
+    """Every field, array (dtype, shape and bytes), key and value of ``obj``, in order."""
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            h.update(f.name.encode())
+            _feed(h, getattr(obj, f.name))
+    elif isinstance(obj, np.ndarray):
+        h.update(str((obj.dtype, obj.shape)).encode())
+        h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            h.update(repr(k).encode())
+            _feed(h, v)
+    elif isinstance(obj, (list, tuple)):
+        h.update(b"[%d" % len(obj))
+        for v in obj:
+            _feed(h, v)
+    elif isinstance(obj, bytes):
+        h.update(obj)
+    else:
+        h.update(repr(obj).encode())
+
+
+def digest(obj) -> str:
+    h = hashlib.sha256()
+    _feed(h, obj)
+    return h.hexdigest()[:16]

@@ -6,11 +6,8 @@ are of the JPEG bytes (recorded with OpenCV 5.1.0 and NumPy 2.4.6; other version
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-
-import numpy as np
 import pytest
+from tests.data.synth_helpers import digest
 
 from bdtrack.data.synth.render import render
 from bdtrack.data.synth.scene import sample_scene, sequence_name, sequence_rng
@@ -24,35 +21,6 @@ FROZEN = {
     ("test", 9, (320, 180), 30): ("d9b553f135d1193a", "5942e005a4557f8f", "5a33879ba09b1c9b", "2338fc02463e7c31"),
     ("long", 0, (160, 96), 500): ("3b43fdd452badcd5", "3346522cf10c8bdd", "ce35716bc49c6e02", "5e4cb5d7136230cf"),
 }
-
-
-def _feed(h, obj) -> None:
-    """Every field, array (dtype, shape and bytes), key and value of ``obj``, in order."""
-    if dataclasses.is_dataclass(obj):
-        for f in dataclasses.fields(obj):
-            h.update(f.name.encode())
-            _feed(h, getattr(obj, f.name))
-    elif isinstance(obj, np.ndarray):
-        h.update(str((obj.dtype, obj.shape)).encode())
-        h.update(np.ascontiguousarray(obj).tobytes())
-    elif isinstance(obj, dict):
-        for k, v in obj.items():
-            h.update(repr(k).encode())
-            _feed(h, v)
-    elif isinstance(obj, (list, tuple)):
-        h.update(b"[%d" % len(obj))
-        for v in obj:
-            _feed(h, v)
-    elif isinstance(obj, bytes):
-        h.update(obj)
-    else:
-        h.update(repr(obj).encode())
-
-
-def digest(obj) -> str:
-    h = hashlib.sha256()
-    _feed(h, obj)
-    return h.hexdigest()[:16]
 
 
 def digests(split: str, index: int, size: tuple[int, int], frames: int) -> tuple[str, str, str, str]:

@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 from tests.data import synth_helpers as sh
-from tests.data.test_synth_frozen import digest
+from tests.data.synth_helpers import digest
 
 from bdtrack.data.synth.render import Rendered, render
 from bdtrack.data.synth.scene import Cloud, Lighting, ScenePlan, sample_scene, sequence_name, sequence_rng
