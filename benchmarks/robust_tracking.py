@@ -5,8 +5,9 @@ re-appearances recovered, and a calibration of the state thresholds.
         --variant 'k0.1:penalty_k=0.1,size_lr=0.3' [--sequences 8] [--calibrate default] [--json OUT]
 
 A variant is NAME or NAME:key=value,...; ``one_pass`` starts from ``TrackConfig.one_pass()`` (the paper),
-every other name from ``TrackConfig()``. Choose defaults on a train-seed folder (validation), never on the
-test split. Every variant runs with the same network (the bundled model unless --weights).
+every other name from the weights' tracking defaults (``TrackConfig()`` and what the weights store).
+Choose defaults on a train-seed folder (validation), never on the test split.
+Every variant runs with the same network (the bundled model unless --weights).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bdtrack.config import TrackConfig, apply_overrides
+from bdtrack.config import TrackConfig, apply_overrides, track_config
 from bdtrack.data.benchmarks.uav123 import load_uav123
 from bdtrack.data.sequence import Sequence
 from bdtrack.evaluation.calibration import calibrate_states, lost_precision_recall
@@ -30,9 +31,11 @@ from bdtrack.tracking import Tracker
 log = logging.getLogger("robust_tracking")
 
 
-def parse_variant(text: str) -> tuple[str, TrackConfig]:
+def parse_variant(text: str, defaults: dict) -> tuple[str, TrackConfig]:
+    """NAME[:k=v,...]: ``one_pass`` names start from the paper's tracker, the others from the weights' own
+    tracking defaults (``defaults``, as every tracker built on them), the overrides on top."""
     name, _, rest = text.partition(":")
-    base = TrackConfig.one_pass() if name.startswith("one_pass") else TrackConfig()
+    base = TrackConfig.one_pass() if name.startswith("one_pass") else track_config(defaults)
     overrides = [item for item in rest.split(",") if item]
     return name, apply_overrides(TrackConfig, base, overrides)
 
@@ -78,8 +81,8 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    variants = [parse_variant(v) for v in args.variant]
     net = load_model(args.weights)
+    variants = [parse_variant(v, net.track_defaults) for v in args.variant]
     sequences: list[Sequence] = load_uav123(Path(args.root))
     if args.sequences:
         sequences = sequences[: args.sequences]
