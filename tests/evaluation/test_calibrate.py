@@ -241,3 +241,18 @@ def test_stored_thresholds_change_what_the_tracker_reports(setup, tmp_path):
         tracker.initialize(seq.frame(0), tuple(seq.boxes[0]))
         states[name] = {tracker.track(seq.frame(i)).state for i in range(1, len(seq.frames))}
     assert states == {"never": {"uncertain"}, "always": {"lost"}}
+
+
+def test_calibrate_writes_a_float16_file_back_as_float16(setup, tmp_path):
+    from bdtrack.cli.main import main
+    from bdtrack.models.checkpoint import save_model
+
+    net, _, root = setup
+    args = ["calibrate", "--dataset", "uav123", "--root", str(root), "--threads", "1", "--states"]
+    for half in (True, False):
+        weights = save_model(net, tmp_path / f"w{half}.safetensors", half=half)
+        out = tmp_path / f"out{half}.safetensors"
+        assert main([args[0], str(weights), *args[1:], "--out", str(out)]) == 0
+        state, _, _ = read_checkpoint(out)
+        assert {v.dtype for v in state.values() if v.is_floating_point()} == {torch.float16 if half else torch.float32}
+        torch.testing.assert_close(load_model(out).state_dict(), load_model(weights).state_dict(), rtol=0, atol=0)

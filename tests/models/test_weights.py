@@ -212,7 +212,7 @@ def test_tracking_defaults_travel_with_the_weights(tmp_path, suffix):
         ('{"lost_threshold": 0.5, "uncertain_threshold": 0.2}', "lost_threshold=0.5 and uncertain_threshold=0.2"),
         ('{"exit_policy": "full"}', "set exit_policy, which a model cannot set"),
         ('{"lost_treshold": 0.3}', "unknown key\\(s\\) lost_treshold"),
-        ('[0.3]', "are a list, not a mapping"),
+        ("[0.3]", "are a list, not a mapping"),
         ("{lost", "track_config metadata\\) is not JSON"),
     ],
 )

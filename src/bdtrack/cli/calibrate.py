@@ -144,20 +144,22 @@ def run(args: argparse.Namespace) -> int:
     net = load_model(args.weights).to(device)
     if args.delta is not None and not 0 <= args.delta <= 1:
         raise UsageError(f"--delta {args.delta}: an IoU difference lies in [0, 1]")
-    _, _, meta = read_checkpoint(args.weights)
+    state, _, meta = read_checkpoint(args.weights)
+    # A float16 file (a shipped model) is written back as float16: the same values, the same size.
+    half = any(v.dtype == torch.float16 for v in state.values())
     rewritten = ("format", "bdtrack_version", "model_config", TRACK_CONFIG_KEY)
     kept = {k: v for k, v in meta.items() if k not in rewritten + (("calibration",) if exits else ())}
     if args.states:
         kept[STATE_CALIBRATION_KEY] = calibrate_states_of(net, sequences, f"{args.dataset}:{split}", str(device))
     if not exits:
-        out = save_model(net, args.out, extra_metadata=kept)
+        out = save_model(net, args.out, half=half, extra_metadata=kept)
         print(
             f"wrote {out} (tracking defaults {json.dumps(net.track_defaults, sort_keys=True)}); check with bdtrack eval"
         )
         return 0
     delta = {} if args.delta is None else {"delta": args.delta}
     result = calibrate(net, sequences, args.target_depth, args.max_drop, device=str(device), **delta)
-    out = save_calibrated(net, result, args.out, str(args.weights), kept)
+    out = save_calibrated(net, result, args.out, str(args.weights), kept, half=half)
 
     def row(label: str, c) -> str:
         return f"| {label} | {c.threshold:.4f} | {c.mean_depth:.2f} | {100 * c.auc:.1f} | {100 * c.precision_20:.1f} |"

@@ -332,9 +332,15 @@ def calibrated_copy(net: BDTrackNet, threshold: float) -> BDTrackNet:
 
 
 def save_calibrated(
-    net: BDTrackNet, result: Calibration, path: str | Path, source: str, metadata: dict[str, str] | None = None
+    net: BDTrackNet,
+    result: Calibration,
+    path: str | Path,
+    source: str,
+    metadata: dict[str, str] | None = None,
+    half: bool = False,
 ) -> Path:
-    """Writes the weights of ``net`` with the chosen threshold, and how it was chosen, to ``path``."""
+    """Writes the weights of ``net`` with the chosen threshold, and how it was chosen, to ``path``
+    (``half``: float16 tensors, as a shipped file stores them)."""
     import json
 
     from bdtrack.models.checkpoint import save_model
@@ -356,4 +362,4 @@ def save_calibrated(
         "open_loop": True,
     }
     extra = {**(metadata or {}), "calibration": json.dumps(record)}
-    return save_model(calibrated_copy(net, c.threshold), path, extra_metadata=extra)
+    return save_model(calibrated_copy(net, c.threshold), path, half=half, extra_metadata=extra)
