@@ -3,7 +3,7 @@
 # and its real-footage and synthetic results, from scratch. Steps: data train eval analyze (default: all).
 # Usage: benchmarks/lite0_results.sh WORK_DIR [STEP...]
 # Every step resumes or skips what is done: rerun after an interruption. Training runs at one thread.
-# Status (docs/training.md, "The hybrid chain"): stages 1-6 ran; the bundled bdtrack_lite0 is stage 5's epoch 1
+# Status (docs/training.md, "The hybrid chain"): stages 1-7 ran; the bundled bdtrack_lite0 is stage 5's epoch 1
 # (128/256 crops), chosen on the realclips val split, shipped without exit gates (--drop-gates).
 set -euo pipefail
 work=${1:?usage: $0 WORK_DIR [data|train|eval|analyze ...]}
@@ -24,6 +24,7 @@ s3=$work/runs/lite0_s3
 s4=$work/runs/lite0_s4
 s5=$work/runs/lite0_s5
 s6=$work/runs/lite0_s6
+s7=$work/runs/lite0_s7
 train_c=$work/synth_train_real1010  # 80 train sequences (seed 1010) whose targets are photo cut-outs (--objects)
 
 for step in $steps; do
@@ -126,10 +127,29 @@ for step in $steps; do
         data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
         train.checkpoint_every_steps=10 train.progress=false --out "$s6" "${start[@]}"
     fi
+    # Stage 7 (session 8): the bundle's checkpoint (stage 5, epoch 1) with every depth 7-12 deep-supervised
+    # and the exit gates trained on the oracle target at 128/256, the still pairs without size targets
+    # (size_loss=false, which now reaches the loader); 1e-4. Stopped after epoch 2: not better on the val
+    # split, and depth 7 was already as good as depth 12 on 96 % of val frames (docs/training.md).
+    if [ ! -f "$s7/checkpoints/ckpt_0002_000000.pt" ]; then
+      start=(--init-from "$s5/checkpoints/ckpt_0001_000000.pt")
+      [ -d "$s7/checkpoints" ] && start=(--resume auto)
+      echo "stage 7: stop it once $s7/checkpoints/ckpt_0002_000000.pt exists, then rerun 'train'"
+      $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
+        data.search_size=256 \
+        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0, size_loss: false}]" \
+        data.border_prob=0.5 train.epochs=30 train.lr=1e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+        'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle \
+        train.deem_start_epoch=0 train.checkpoint_every_steps=10 train.progress=false --out "$s7" "${start[@]}"
+    fi
     # The bundle: stage 5's epoch 1, the best of stages 4-6 on the val split (docs/training.md); the gates were
     # trained at 64/128 only, so they are dropped (full depth).
     $py benchmarks/bundle_model.py "$s1" "$s2" "$s4" "$s5" --checkpoint "$s5/checkpoints/ckpt_0001_000000.pt" \
-      --drop-gates --out "$work/bdtrack_lite0.safetensors"
+      --drop-gates --out "$work/bdtrack_lite0_uncalibrated.safetensors"
+    # Its target-state thresholds (lost, uncertain, window), chosen on the val split against the truth and
+    # stored with the weights (session 8: lost 0.47, window 8, uncertain 0.64).
+    BDTRACK_DEB_ROOTS=$work/opencv-doc $bd calibrate "$work/bdtrack_lite0_uncalibrated.safetensors" \
+      --dataset realclips --split val --root "$real_root" --states --threads 1 --out "$work/bdtrack_lite0.safetensors"
     ;;
   eval)
     w=$work/bdtrack_lite0.safetensors
