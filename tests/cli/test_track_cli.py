@@ -59,9 +59,26 @@ def test_track_video_writes_one_box_per_frame(tmp_path, tiny_weights, capsys):
         ]
     )
     assert rc == 0
-    rows = np.loadtxt(boxes, delimiter=",")
+    rows = np.loadtxt(boxes, delimiter=",", usecols=range(4))
     assert rows.shape == (8, 4) and np.all(np.isfinite(rows))
     np.testing.assert_allclose(rows[0], [30, 40, 20, 20])
+    # Beside each box the frame's score and the tracker's state: those of the same tracker run here.
+    lines = [line.split(",") for line in boxes.read_text().splitlines()]
+    assert lines[0][4:] == ["1.0000", "init"] and all(len(f) == 6 for f in lines)
+    from bdtrack.tracking import Tracker
+    from bdtrack.tracking.video import FrameSource
+
+    frames = [frame for _, frame in FrameSource(str(clip))]
+    tracker = Tracker.from_weights(tiny_weights, device="cpu")
+    tracker.initialize(frames[0], (30, 40, 20, 20))
+    results = [tracker.track(f) for f in frames[1:]]
+    np.testing.assert_allclose([float(f[4]) for f in lines[1:]], [r.score for r in results], atol=6e-5)
+    assert [f[5] for f in lines[1:]] == [r.state for r in results]
+    # Such a file starts another track (--init @FILE takes its first box).
+    again = tmp_path / "again.txt"
+    argv = ["track", str(clip), "--init", f"@{boxes}", "--weights", str(tiny_weights), "--device", "cpu"]
+    assert main([*argv, "--boxes", str(again), "--no-progress", "--max-frames", "2"]) == 0
+    assert again.read_text().splitlines()[0] == "30,40,20,20,1.0000,init"
     cap = cv2.VideoCapture(str(video))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 8
     assert "tracked 8 frames" in capsys.readouterr().out
@@ -89,14 +106,14 @@ def test_track_folder_and_errors(tmp_path, tiny_weights, capsys):
         )
         == 0
     )
-    assert np.loadtxt(boxes, delimiter=",").shape == (3, 4)
+    assert np.loadtxt(boxes, delimiter=",", usecols=range(4)).shape == (3, 4)
 
     (folder / "11.jpg").write_bytes(b"broken")
     cmd = ["track", str(folder), "--init", "10,10,20,20", "--weights", str(tiny_weights), "--no-progress"]
     assert main([*cmd, "--boxes", str(boxes)]) == 1
     err = capsys.readouterr().err
     assert "frame 11.jpg" in err and "cannot be decoded" in err
-    assert np.loadtxt(boxes, delimiter=",").shape == (3, 4)  # the boxes before the broken frame are kept
+    assert np.loadtxt(boxes, delimiter=",", usecols=range(4)).shape == (3, 4)  # the earlier boxes kept
 
     not_video = tmp_path / "notes.mp4"
     not_video.write_text("hello")
@@ -131,11 +148,12 @@ def _frame_folder(folder, n, size=(96, 64)):
 
 
 def _rows_so_far(path):
-    """The box file as a reader finds it mid-run: whole lines of 4 finite numbers only."""
+    """The box file as a reader finds it mid-run: whole lines of 4 finite numbers, a score and a state only."""
     text = path.read_text() if path.exists() else ""
     assert text == "" or text.endswith("\n"), f"partial line at the end of {text[-60:]!r}"
     rows = [line.split(",") for line in text.splitlines()]
-    assert all(len(r) == 4 and all(np.isfinite(float(v)) for v in r) for r in rows)
+    assert all(len(r) == 6 and all(np.isfinite(float(v)) for v in r[:5]) for r in rows)
+    assert all(r[5] in ("init", "tracked", "uncertain", "lost") for r in rows)
     return len(rows)
 
 
@@ -166,7 +184,7 @@ def test_track_writes_boxes_as_it_goes_and_stops_cleanly_on_a_signal(tmp_path, t
     assert stopped, out
     n = int(stopped.group(1))
     assert 20 <= n < 3000
-    rows = np.loadtxt(boxes, delimiter=",")
+    rows = np.loadtxt(boxes, delimiter=",", usecols=range(4))
     assert rows.shape == (n, 4)
     np.testing.assert_allclose(rows[0], [20, 20, 16, 16])
     cap = cv2.VideoCapture(str(video))  # closed properly: readable, every written frame in it
@@ -213,7 +231,7 @@ def test_track_init_from_a_box_file(tmp_path, tiny_weights, capsys):
     boxes = tmp_path / "boxes.txt"
     argv = ["track", str(clip), "--init", f"@{gt}", "--weights", str(tiny_weights), "--threads", "1"]
     assert main([*argv, "--boxes", str(boxes), "--no-progress"]) == 0
-    np.testing.assert_allclose(np.loadtxt(boxes, delimiter=",")[0], [30, 40, 20, 20])
+    np.testing.assert_allclose(np.loadtxt(boxes, delimiter=",", usecols=range(4))[0], [30, 40, 20, 20])
     gt.write_text("\n")
     with pytest.raises(SystemExit) as usage:
         main(argv)
@@ -250,8 +268,21 @@ def test_track_with_an_opencv_tracker(tmp_path, capsys):
     boxes = tmp_path / "csrt.txt"
     argv = ["track", str(clip), "--init", "30,40,21,21", "--tracker", "opencv:csrt", "--threads", "1"]
     assert main([*argv, "--boxes", str(boxes), "--no-progress"]) == 0
-    rows = np.loadtxt(boxes, delimiter=",")
+    rows = np.loadtxt(boxes, delimiter=",", usecols=range(4))
     assert rows.shape == (8, 4)
     assert abs(rows[-1, 0] - (30 + 3 * 7)) <= 3 and abs(rows[-1, 1] - 40) <= 3  # followed it
     out = capsys.readouterr().out
     assert "tracked 8 frames" in out and "with opencv:csrt" in out and "mean blocks" not in out
+
+
+def test_a_track_box_file_that_is_not_one_names_the_line(tmp_path):
+    from bdtrack.data.annotations import AnnotationError, read_track_output
+
+    path = tmp_path / "boxes.txt"
+    path.write_text("1,2,3,4,1.0000,init\n2,2,3,4,0.8125,tracked\n\n3,2,3,4,0.1,gone\n")
+    with pytest.raises(AnnotationError, match=r"boxes.txt:4: '3,2,3,4,0.1,gone' is not x,y,w,h,score,state"):
+        read_track_output(path)
+    path.write_text("1,2,3,4,1.0000,init\n2,2,3,4,0.8125,tracked\n")
+    boxes, scores, states = read_track_output(path)
+    np.testing.assert_array_equal(boxes, [[1, 2, 3, 4], [2, 2, 3, 4]])
+    assert scores.tolist() == [1.0, 0.8125] and states == ["init", "tracked"]

@@ -23,6 +23,7 @@ def test_peer_follows_a_moving_square(name):
     tracker.initialize(frames[0], gt[0])
     results = [tracker.track(f) for f in frames[1:]]
     assert all(isinstance(r, TrackResult) and r.exit_layer == 0 and r.score == 1.0 for r in results)
+    assert all(r.state == "tracked" for r in results)
     overlaps = iou(np.array([r.box for r in results]), gt[1:])
     assert overlaps.min() > 0.5, (name, overlaps)
     assert tracker.fallbacks == 0
@@ -38,7 +39,7 @@ def test_failure_keeps_the_last_good_box_and_is_counted():
     blank = np.zeros_like(frames[0])
     failed = [tracker.track(blank) for _ in range(3)]
     assert tracker.fallbacks == 3
-    assert all(r.score == 0.0 and r.box == last.box for r in failed)
+    assert all(r.score == 0.0 and r.box == last.box and r.state == "lost" for r in failed)
     tracker.initialize(frames[0], gt[0])  # a new track resets the count
     assert tracker.fallbacks == 0
 

@@ -126,16 +126,22 @@ def tracker_value(text: str) -> str:
 
 
 def init_box(text: str):
-    """``x,y,w,h`` in pixels, or ``@FILE``: the first box of a box file (``bdtrack pick --save``'s, or a
-    benchmark's ground truth)."""
-    from bdtrack.data.annotations import AnnotationError, read_boxes
+    """``x,y,w,h`` in pixels, or ``@FILE``: the first box of a box file (``bdtrack pick --save``'s, a
+    benchmark's ground truth, or a ``bdtrack track --boxes`` file with its score and state columns)."""
+    from bdtrack.data.annotations import AnnotationError, read_boxes, read_track_output
     from bdtrack.tracking.frames import InvalidBoxError, check_box, parse_box
 
     try:
         if not text.startswith("@"):
             return parse_box(text, "")
         path = text[1:]
-        boxes = read_boxes(path)
+        try:
+            boxes = read_boxes(path)
+        except AnnotationError as plain:
+            try:
+                boxes = read_track_output(path)[0]
+            except AnnotationError:
+                raise plain from None
         if len(boxes) == 0:
             raise argparse.ArgumentTypeError(f"{text!r}: the file {path!r} holds no box")
         return check_box(boxes[0], None, f"first box of {path!r}")

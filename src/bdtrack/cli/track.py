@@ -31,8 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         sub,
         "track",
         help="track one target through a video, a folder of frames or a camera",
-        description="Track one target from the box given for the first frame. Writes the boxes (one x,y,w,h "
-        "line per frame, as they come) and an annotated video; Ctrl-C or SIGTERM stops it cleanly, keeping "
+        description="Track one target from the box given for the first frame. Writes the boxes (one "
+        "x,y,w,h,score,state line per frame, as they come) and an annotated video; Ctrl-C or SIGTERM stops it cleanly, keeping "
         "both. Pick the box with 'bdtrack pick SOURCE' when you do not know its pixels.",
         examples=[
             "bdtrack track video.mp4 --init 412,230,38,22 --out tracked.mp4 --boxes boxes.txt",
@@ -56,7 +56,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_threads_argument(p)
     add_backend_arguments(p)
     p.add_argument("--out", type=output_file, help="write an annotated video here (.mp4)")
-    p.add_argument("--boxes", type=output_file, help="write one x,y,w,h line per frame here, as they come")
+    p.add_argument(
+        "--boxes",
+        type=output_file,
+        help="write one x,y,w,h,score,state line per frame here, as they come (state: init on the first frame, "
+        "then tracked, uncertain or lost)",
+    )
     p.add_argument("--max-frames", type=non_negative_int, default=0, help="stop after this many frames (0: all)")
     add_progress_argument(p)
     p.set_defaults(func=run)
@@ -119,15 +124,15 @@ def run(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             if i == 0:
                 tracker.initialize(frame, args.init, where=f"--init box on frame {name}")
-                box, score, layer = tuple(args.init), None, None
+                box, score, layer, state = tuple(args.init), None, None, "init"
             else:
                 res = tracker.track(frame)
-                box, score, layer = res.box, res.score, None if opencv else res.exit_layer
+                box, score, layer, state = res.box, res.score, None if opencv else res.exit_layer, res.state
                 blocks.append(layer)
             times.append(time.perf_counter() - t0)
             n += 1
             if boxes:
-                boxes.write(box)
+                boxes.write(box, (f"{1.0 if score is None else score:.4f}", state))
             if writer:
                 writer.write(draw_result(frame.copy(), box, score, layer))
             if i and i % 10 == 0:

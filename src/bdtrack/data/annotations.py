@@ -44,6 +44,43 @@ def read_boxes(path: str | Path, columns: int = 4) -> np.ndarray:
     return np.asarray(rows, dtype=np.float64).reshape(-1, columns)
 
 
+# The columns of a ``bdtrack track --boxes`` file, one line per frame: the box, the frame's score and the
+# tracker's state (tracked, uncertain, lost; ``init`` on the first frame, whose box was given, score 1).
+TRACK_COLUMNS = ("x", "y", "w", "h", "score", "state")
+TRACK_STATES = ("init", "tracked", "uncertain", "lost")
+
+
+def read_track_output(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """A ``bdtrack track --boxes`` file (:data:`TRACK_COLUMNS`): (N, 4) boxes, (N,) scores, N states.
+
+    Raises:
+        AnnotationError: naming the file and the 1-based line of the first bad row.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise AnnotationError(f"box file {str(path)!r} does not exist")
+    boxes, scores, states = [], [], []
+    with path.open(encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, 1):
+            text = line.strip()
+            if not text:
+                continue
+            parts = text.split(",")
+            try:
+                values = [float(v) for v in parts[:5]]
+            except ValueError:
+                values = []
+            if len(parts) != len(TRACK_COLUMNS) or len(values) != 5 or parts[5] not in TRACK_STATES:
+                raise AnnotationError(
+                    f"{path}:{lineno}: {text!r} is not {','.join(TRACK_COLUMNS)} (state one of "
+                    f"{', '.join(TRACK_STATES)})"
+                )
+            boxes.append(values[:4])
+            scores.append(values[4])
+            states.append(parts[5])
+    return np.asarray(boxes, np.float64).reshape(-1, 4), np.asarray(scores, np.float64), states
+
+
 def format_box(box: np.ndarray, integer: bool = False, sep: str = ",") -> str:
     if integer:
         # pytracking/OSTrack write np.array(boxes).astype(int): truncation towards zero.
@@ -72,10 +109,12 @@ class BoxWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
 
-    def write(self, box: object) -> None:
+    def write(self, box: object, extra: tuple[str, ...] = ()) -> None:
+        """One line: the box, then the ``extra`` fields (e.g. score and state), joined by the separator."""
         if self._fd is None:
             raise ValueError(f"box file {str(self.path)!r} is closed")
-        line = format_box(np.asarray(box, dtype=np.float64).reshape(4), self.integer, self.sep) + "\n"
+        fields = [format_box(np.asarray(box, dtype=np.float64).reshape(4), self.integer, self.sep), *extra]
+        line = self.sep.join(fields) + "\n"
         data = line.encode("ascii")
         while data:  # a regular file takes the whole line at once; the loop only guards a short write
             data = data[os.write(self._fd, data) :]

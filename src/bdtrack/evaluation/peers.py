@@ -110,4 +110,5 @@ class OpenCVTracker:
         else:
             self.fallbacks += 1
             log.debug("%s: update failed (ok=%s, box=%s); keeping %s", self.name, ok, tuple(box), tuple(self._box))
-        return TrackResult(tuple(float(v) for v in self._box), 1.0 if good else 0.0, 0)
+        # OpenCV's failure flag is the only state it gives: lost while update() fails.
+        return TrackResult(tuple(float(v) for v in self._box), 1.0 if good else 0.0, 0, "tracked" if good else "lost")
