@@ -8,7 +8,7 @@ import pytest
 import torch
 from safetensors import safe_open
 
-from bdtrack.config import TrackConfig
+from bdtrack.config import track_config
 from bdtrack.data.synth import generate_sequence
 from bdtrack.evaluation.metrics import score_sequence
 from bdtrack.models import build_model
@@ -44,7 +44,7 @@ def test_bundled_model_follows_the_demo_target(policy):
     untrained = build_model(bundled.cfg).eval()
     aucs = {}
     for name, net in (("bundled", bundled), ("untrained", untrained)):
-        tracker = Tracker.from_net(net, TrackConfig(exit_policy=policy), backend="torch")
+        tracker = Tracker.from_net(net, track_config(bundled.track_defaults, exit_policy=policy), backend="torch")
         tracker.initialize(clip.frames[0], clip.boxes[0])
         boxes = [clip.boxes[0]] + [tracker.track(frame).box for frame in clip.frames[1:]]
         aucs[name] = score_sequence(np.asarray(boxes), clip.boxes, name="demo").auc
@@ -69,7 +69,7 @@ def test_bundled_model_holds_real_targets():
             seq = seqs[name]
             aucs = {}
             for label, net in (("bundled", bundled), ("untrained", untrained)):
-                tracker = Tracker.from_net(net, TrackConfig(), backend="torch")
+                tracker = Tracker.from_net(net, track_config(bundled.track_defaults), backend="torch")
                 tracker.initialize(seq.frame(0), seq.boxes[0])
                 boxes = [seq.boxes[0]] + [tracker.track(seq.frame(i)).box for i in range(1, len(seq))]
                 aucs[label] = score_sequence(np.asarray(boxes), seq.boxes, absent=~seq.visible).auc
