@@ -145,11 +145,10 @@ for step in $steps; do
     # The bundle: stage 5's epoch 1, the best of stages 4-6 on the val split (docs/training.md); the gates were
     # trained at 64/128 only, so they are dropped (full depth).
     $py benchmarks/bundle_model.py "$s1" "$s2" "$s4" "$s5" --checkpoint "$s5/checkpoints/ckpt_0001_000000.pt" \
-      --drop-gates --out "$work/bdtrack_lite0_uncalibrated.safetensors"
-    # Its target-state thresholds (lost, uncertain, window), chosen on the val split against the truth and
-    # stored with the weights (session 8: lost 0.47, window 8, uncertain 0.64).
-    BDTRACK_DEB_ROOTS=$work/opencv-doc $bd calibrate "$work/bdtrack_lite0_uncalibrated.safetensors" \
-      --dataset realclips --split val --root "$real_root" --states --threads 1 --out "$work/bdtrack_lite0.safetensors"
+      --drop-gates --out "$work/bdtrack_lite0.safetensors"
+    # Not applied (session 8): the state thresholds calibrated on the val split (bdtrack calibrate --states:
+    # lost 0.47, window 8, uncertain 0.64) lowered the val and synthetic AUC with re-detection on
+    # (docs/results.md), so the bundle keeps the package's 0.4 / 8 / 0.6.
     ;;
   eval)
     w=$work/bdtrack_lite0.safetensors
