@@ -129,12 +129,12 @@ for step in $steps; do
     fi
     # Stage 7 (session 8): the bundle's checkpoint (stage 5, epoch 1) with every depth 7-12 deep-supervised
     # and the exit gates trained on the oracle target at 128/256, the still pairs without size targets
-    # (size_loss=false, which now reaches the loader); 1e-4. Stopped after epoch 2: not better on the val
+    # (size_loss=false, which now reaches the loader); 1e-4. Stopped after epoch 3: not better on the val
     # split, and depth 7 was already as good as depth 12 on 96 % of val frames (docs/training.md).
-    if [ ! -f "$s7/checkpoints/ckpt_0002_000000.pt" ]; then
+    if [ ! -f "$s7/checkpoints/ckpt_0003_000000.pt" ]; then
       start=(--init-from "$s5/checkpoints/ckpt_0001_000000.pt")
       [ -d "$s7/checkpoints" ] && start=(--resume auto)
-      echo "stage 7: stop it once $s7/checkpoints/ckpt_0002_000000.pt exists, then rerun 'train'"
+      echo "stage 7: stop it once $s7/checkpoints/ckpt_0003_000000.pt exists, then rerun 'train'"
       $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
         data.search_size=256 \
         "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0, size_loss: false}]" \
