@@ -188,6 +188,8 @@ def test_rows_say_how_often_redetection_ran_and_time_one_whole_frame_search(tmp_
     # Always lost (every score is below 1): every timed frame re-detects; never lost: none does.
     lost, held = bench("lost_threshold=1.0", "uncertain_threshold=1.0"), bench("lost_threshold=0.0")
     assert lost["rows"][0]["redetect_share"] == 1.0 and held["rows"][0]["redetect_share"] == 0.0
+    # The peak share is of one-pass frames: none here when every frame searched the whole frame.
+    assert "peak_share" not in lost["rows"][0] and held["rows"][0]["peak_share"] > 0
     assert lost["track_overrides"] == ["lost_threshold=1.0", "uncertain_threshold=1.0"]
     # The clip's 64×48 target: search side ceil(4·sqrt(64·48)) = 222 px, tiles overlapping by a quarter
     # (stride 166.5) over 640×360: ceil(418 / 166.5) + 1 = 4 across, ceil(138 / 166.5) + 1 = 2 down.

@@ -301,6 +301,7 @@ class Row:
     track_ms: list[float] = field(default_factory=list)
     exit_layers: list[int] = field(default_factory=list)
     boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
+    searched: list[bool] = field(default_factory=list)  # per timed frame: re-detection ran
     extra: dict[str, Any] = field(default_factory=dict)
     error: str | None = None
 
@@ -342,7 +343,7 @@ def _stats(ms: list[float]) -> dict[str, float]:
 def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, warmup: int, row: Row) -> Row:
     """Runs ``clip`` (its first frame starts the track); records frames after ``warmup``."""
     tracker.initialize(clip.frame(0), clip.box(0))
-    searching = 0  # timed frames that ran re-detection (the track was lost when the frame came)
+    row.searched = []  # per timed frame: did it run re-detection (the track was lost when the frame came)
     for i in range(1, len(clip)):
         frame = clip.frame(i)
         lost = tracker.state == "lost" and tracker.config.redetect
@@ -354,8 +355,8 @@ def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, w
             row.net_ms.append(timed.times[-1] * 1e3)
             row.exit_layers.append(res.exit_layer)
             row.boxes.append(res.box)
-            searching += lost
-    row.extra["redetect_share"] = searching / max(len(row.track_ms), 1)
+            row.searched.append(lost)
+    row.extra["redetect_share"] = sum(row.searched) / max(len(row.track_ms), 1)
     return row
 
 
@@ -513,9 +514,12 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             if policy.kind == "dynamic":
                 row.extra["speculation_hit"] = st["hits"] / max(st["frames"], 1)
         peak_key = f"{'openvino' if backend != 'torch' else 'torch'}_{precision}"
-        if row.net_ms and peak.get(peak_key):
-            flop = 2 * float(np.mean([macs[k] for k in row.exit_layers]))
-            row.extra["peak_share"] = flop / (statistics.median(row.net_ms) * 1e-3) / (peak[peak_key] * 1e12)
+        # Of one-pass frames only: a re-detection frame runs the network on many tiles.
+        one_pass = [(ms, k) for ms, k, s in zip(row.net_ms, row.exit_layers, row.searched, strict=True) if not s]
+        if one_pass and peak.get(peak_key):
+            flop = 2 * float(np.mean([macs[k] for _, k in one_pass]))
+            net_s = statistics.median([ms for ms, _ in one_pass]) * 1e-3
+            row.extra["peak_share"] = flop / net_s / (peak[peak_key] * 1e12)
         rows.append(row)
     if net.cfg.stem != "patch":
         say("CNN stem")
