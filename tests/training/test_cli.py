@@ -119,3 +119,14 @@ def test_bf16_autocast_step(config: Path, tmp_path: Path, monkeypatch, caplog) -
     rec = [json.loads(line) for line in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()][-1]
     assert rec["type"] == "epoch" and rec["loss"] is not None and rec["loss"] > 0
     assert main(["train", str(config), "--out", str(tmp_path / "f"), "train.amp=fp16"]) == 1
+
+
+def test_train_help_names_every_packaged_preset(capsys):
+    from importlib import resources
+
+    folder = resources.files("bdtrack") / "configs"
+    shipped = sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert len(shipped) >= 6 and all(name in text for name in shipped), shipped

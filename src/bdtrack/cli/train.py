@@ -20,13 +20,14 @@ from bdtrack.cli.options import UsageError, add_command, add_device_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from bdtrack.training.config import preset_names  # light: dataclasses and YAML, no torch
+
     p = add_command(
         sub,
         "train",
         help="train BDTrack (resumable; torchrun for several devices)",
-        description="Train BDTrack from a YAML config or a packaged preset "
-        "(bdtrack_deit_tiny, bdtrack_vit_tiny, baseline_deit_tiny, cpu_small). Checkpoints, the resolved "
-        "config and metrics go to --out; see docs/training.md.",
+        description=f"Train BDTrack from a YAML config or a packaged preset ({', '.join(preset_names())}). "
+        "Checkpoints, the resolved config and metrics go to --out; see docs/training.md.",
         examples=[
             "bdtrack train bdtrack_deit_tiny --pretrained deit_tiny_patch16_224.pth --out runs/bdtrack_deit",
             "bdtrack train runs/bdtrack_deit/config.yaml --out runs/bdtrack_deit --resume auto",
