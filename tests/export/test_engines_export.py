@@ -159,7 +159,7 @@ def test_track_cli_runs_an_exported_backend_from_the_cache(tmp_path, monkeypatch
     for backend in ("torch", "openvino"):
         out = tmp_path / f"{backend}.txt"
         assert main([*args, "--backend", backend, "--boxes", str(out)]) == 0
-        boxes.append(np.loadtxt(out, delimiter=","))
+        boxes.append(np.loadtxt(out, delimiter=",", usecols=range(4)))
     assert "tracked 5 frames" in capsys.readouterr().out
     np.testing.assert_allclose(boxes[1], boxes[0], atol=0.05)
     assert len(list((tmp_path / "cache" / "exports").glob("*/manifest.json"))) == 1
