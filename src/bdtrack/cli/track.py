@@ -32,8 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "track",
         help="track one target through a video, a folder of frames or a camera",
         description="Track one target from the box given for the first frame. Writes the boxes (one "
-        "x,y,w,h,score,state line per frame, as they come) and an annotated video; Ctrl-C or SIGTERM stops it cleanly, keeping "
-        "both. Pick the box with 'bdtrack pick SOURCE' when you do not know its pixels.",
+        "x,y,w,h,score,state line per frame, as they come) and an annotated video; Ctrl-C or SIGTERM stops it "
+        "cleanly, keeping both. Pick the box with 'bdtrack pick SOURCE' when you do not know its pixels.",
         examples=[
             "bdtrack track video.mp4 --init 412,230,38,22 --out tracked.mp4 --boxes boxes.txt",
             "bdtrack track frames/ --init @init.txt --tracker opencv:csrt --boxes csrt.txt",

@@ -108,10 +108,12 @@ def run(args: argparse.Namespace) -> int:
         logging.getLogger().setLevel(logging.WARNING)
     else:
         logging.getLogger("bdtrack.training").setLevel(min(logging.getLogger().level, logging.INFO))
+    finished = False
     try:
         result = train_run(cfg, run_dir, resume=args.resume, roots=roots)
+        finished = True
     finally:
-        cleanup_distributed()
+        cleanup_distributed(finished)
     if rank == 0:
         print(f"run folder: {result.run_dir}")
         print(f"epochs done: {result.epoch}/{cfg.train.epochs}, steps: {result.global_step}")

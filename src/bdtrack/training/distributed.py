@@ -89,8 +89,13 @@ def init_distributed(device: str = "auto", timeout_s: float = 1800.0) -> DistInf
     return DistInfo(rank=rank, local_rank=local, world_size=world, device=dev)
 
 
-def cleanup_distributed() -> None:
+def cleanup_distributed(finished: bool = False) -> None:
+    """Leaves the process group. ``finished`` (the run ended normally): every process waits for the others
+    first, so none tears Gloo down while another still talks to it (a rank was seen to abort in teardown
+    under load when the other had already left); after an error nobody waits for a rank that may be gone."""
     if dist.is_available() and dist.is_initialized():
+        if finished:
+            dist.barrier()
         dist.destroy_process_group()
 
 
