@@ -343,10 +343,9 @@ def _stats(ms: list[float]) -> dict[str, float]:
 def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, warmup: int, row: Row) -> Row:
     """Runs ``clip`` (its first frame starts the track); records frames after ``warmup``."""
     tracker.initialize(clip.frame(0), clip.box(0))
-    row.searched = []  # per timed frame: did it run re-detection (the track was lost when the frame came)
     for i in range(1, len(clip)):
         frame = clip.frame(i)
-        lost = tracker.state == "lost" and tracker.config.redetect
+        lost = tracker.state == "lost" and tracker.config.redetect  # this frame runs re-detection
         t0 = time.perf_counter()
         res = tracker.track(frame)
         dt = time.perf_counter() - t0
