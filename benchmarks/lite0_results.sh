@@ -58,90 +58,69 @@ for step in $steps; do
     export BDTRACK_DEB_ROOTS=$work/opencv-doc
     ;;
   train)
+    # stage N INIT STOP [OVERRIDE...]: stage N trains runs/lite0_sN with configs/synth_lite0.yaml and the
+    # overrides, from INIT's weights (none when empty), until its checkpoints/STOP exists; once the run
+    # folder has checkpoints a rerun resumes it. Each stage below was configured for more epochs and
+    # stopped by hand at STOP (the next stage starts there), except stage 3, which ran to its end.
+    stage() {
+      local run=$work/runs/lite0_s$1 init=$2 stop=$3
+      shift 3
+      [ -f "$run/checkpoints/$stop" ] && return 0
+      local start=()
+      [ -n "$init" ] && start=(--init-from "$init")
+      [ -d "$run/checkpoints" ] && start=(--resume auto)
+      echo "stage ${run##*_s}: runs until $run/checkpoints/$stop exists (stop it there with Ctrl-C; a rerun of 'train' resumes)"
+      $bd train configs/synth_lite0.yaml "$@" train.progress=false --out "$run" "${start[@]}"
+    }
+    two="data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]"
+    px256=(model.template_size=128 model.search_size=256 data.template_size=128 data.search_size=256)
+    deep=('train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle
+      train.deem_start_epoch=0)
     # Stage 1: full depth, every block trained (the gates wait for a later stage), 4e-4, on 80 sequences.
     # Configured for 40 epochs, stopped after epoch 5: its real-footage scores showed that synthetic
     # scenes alone do not transfer (docs/training.md), and stage 2 starts from that checkpoint.
-    if [ ! -f "$s1/checkpoints/ckpt_0005_000000.pt" ]; then
-      start=(); [ -d "$s1/checkpoints" ] && start=(--resume auto)
-      echo "stage 1: stop it (Ctrl-C) once $s1/checkpoints/ckpt_0005_000000.pt exists, then rerun 'train'"
-      $bd train configs/synth_lite0.yaml "data.datasets=[{name: uav123, root: $train_a}]" train.progress=false \
-        --out "$s1" "${start[@]}"
-    fi
+    stage 1 "" ckpt_0005_000000.pt "data.datasets=[{name: uav123, root: $train_a}]"
     # Stage 2: half of the pairs from real photographs (still pairs with random part targets), simulated
     # frame borders on half of the crops, 160 synthetic sequences; full depth, 4e-4. Configured for 30
     # epochs, stopped after epoch 8 for a lower learning rate (stage 3 starts from that checkpoint).
-    if [ ! -f "$s2/checkpoints/ckpt_0008_000000.pt" ]; then
-      start=(--init-from "$s1/checkpoints/ckpt_0005_000000.pt")
-      [ -d "$s2/checkpoints" ] && start=(--resume auto)
-      echo "stage 2: stop it (Ctrl-C) once $s2/checkpoints/ckpt_0008_000000.pt exists, then rerun 'train'"
-      $bd train configs/synth_lite0.yaml \
-        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]" \
-        data.border_prob=0.5 train.epochs=30 train.lr_drop_epoch=24 train.progress=false --out "$s2" "${start[@]}"
-    fi
+    stage 2 "$s1/checkpoints/ckpt_0005_000000.pt" ckpt_0008_000000.pt "$two" data.border_prob=0.5 \
+      train.epochs=30 train.lr_drop_epoch=24
     # Stage 3: the same data, 1e-4, x0.1 at epoch 9, 12 epochs (runs to its end).
-    start=(--init-from "$s2/checkpoints/ckpt_0008_000000.pt")
-    [ -d "$s3/checkpoints" ] && start=(--resume auto)
-    $bd train configs/synth_lite0.yaml \
-      "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: coco, root: $stills, split: train2017, weight: 2.0}]" \
-      data.border_prob=0.5 train.epochs=12 train.lr=1e-4 train.lr_drop_epoch=9 train.progress=false --out "$s3" "${start[@]}"
+    stage 3 "$s2/checkpoints/ckpt_0008_000000.pt" ckpt_0012_000000.pt "$two" data.border_prob=0.5 \
+      train.epochs=12 train.lr=1e-4 train.lr_drop_epoch=9
     # Session 7: checkpoints chosen on real validation footage (realclips --split val), and the paper's crop
     # sizes. Stages 4-6 branch from stage 2's epoch 4 (stage 3 made the previous bundle). Each ran until it
     # was stopped; every epoch is kept for the choice.
     # Stage 4: two thirds still pairs, the synthetic sequences with photo cut-out targets added, every depth
     # 7-12 deep-supervised and the exit gates trained on the oracle target; 2e-4. Stopped after epoch 3.
-    if [ ! -f "$s4/checkpoints/ckpt_0003_000000.pt" ]; then
-      start=(--init-from "$s2/checkpoints/ckpt_0004_000000.pt")
-      [ -d "$s4/checkpoints" ] && start=(--resume auto)
-      echo "stage 4: stop it once $s4/checkpoints/ckpt_0003_000000.pt exists, then rerun 'train'"
-      $bd train configs/synth_lite0.yaml \
-        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c}, {name: coco, root: $stills, split: train2017, weight: 6.0}]" \
-        data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
-        'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle \
-        train.deem_start_epoch=0 train.progress=false --out "$s4" "${start[@]}"
-    fi
+    stage 4 "$s2/checkpoints/ckpt_0004_000000.pt" ckpt_0003_000000.pt \
+      "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c}, {name: coco, root: $stills, split: train2017, weight: 6.0}]" \
+      data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 "${deep[@]}"
     # Stage 5: 128/256 crops (8x8 + 16x16 tokens), from stage 4's epoch 3 carried to these sizes; full depth,
     # no deep supervision (a 256 crop costs about four times a 128 one). Stopped after epoch 2.
-    if [ ! -f "$s5/checkpoints/ckpt_0002_000000.pt" ]; then
-      init=$work/runs/s4e3_256.safetensors
-      [ -f "$init" ] || $py benchmarks/resample_model.py "$s4/checkpoints/ckpt_0003_000000.pt" \
-        --template-size 128 --search-size 256 --out "$init"
-      start=(--init-from "$init")
-      [ -d "$s5/checkpoints" ] && start=(--resume auto)
-      echo "stage 5: stop it once $s5/checkpoints/ckpt_0002_000000.pt exists, then rerun 'train'"
-      $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
-        data.search_size=256 \
-        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0}]" \
-        data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
-        train.checkpoint_every_steps=10 train.progress=false --out "$s5" "${start[@]}"
-    fi
+    init=$work/runs/s4e3_256.safetensors
+    [ -f "$s5/checkpoints/ckpt_0002_000000.pt" ] || [ -f "$init" ] ||
+      $py benchmarks/resample_model.py "$s4/checkpoints/ckpt_0003_000000.pt" --template-size 128 --search-size 256 \
+        --out "$init"
+    stage 5 "$init" ckpt_0002_000000.pt "${px256[@]}" \
+      "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0}]" \
+      data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+      train.checkpoint_every_steps=10
     # Stage 6: stage 5's epoch 2 with the still pairs' size losses off (data.datasets[i].size_loss=false).
     # As it ran, the option did not reach the loader (fixed since): rerun, it trains what this command says.
     # Stopped after epoch 4; it did not beat stage 5 on the val split (docs/training.md).
-    if [ ! -f "$s6/checkpoints/ckpt_0004_000000.pt" ]; then
-      start=(--init-from "$s5/checkpoints/ckpt_0002_000000.pt")
-      [ -d "$s6/checkpoints" ] && start=(--resume auto)
-      echo "stage 6: stop it once $s6/checkpoints/ckpt_0004_000000.pt exists, then rerun 'train'"
-      $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
-        data.search_size=256 \
-        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 4.0, size_loss: false}]" \
-        data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
-        train.checkpoint_every_steps=10 train.progress=false --out "$s6" "${start[@]}"
-    fi
+    stage 6 "$s5/checkpoints/ckpt_0002_000000.pt" ckpt_0004_000000.pt "${px256[@]}" \
+      "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 4.0, size_loss: false}]" \
+      data.border_prob=0.5 train.epochs=30 train.lr=2e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+      train.checkpoint_every_steps=10
     # Stage 7 (session 8): the bundle's checkpoint (stage 5, epoch 1) with every depth 7-12 deep-supervised
     # and the exit gates trained on the oracle target at 128/256, the still pairs without size targets
     # (size_loss=false, which now reaches the loader); 1e-4. Stopped after epoch 3: not better on the val
     # split, and depth 7 was already as good as depth 12 on 96 % of val frames (docs/training.md).
-    if [ ! -f "$s7/checkpoints/ckpt_0003_000000.pt" ]; then
-      start=(--init-from "$s5/checkpoints/ckpt_0001_000000.pt")
-      [ -d "$s7/checkpoints" ] && start=(--resume auto)
-      echo "stage 7: stop it once $s7/checkpoints/ckpt_0003_000000.pt exists, then rerun 'train'"
-      $bd train configs/synth_lite0.yaml model.template_size=128 model.search_size=256 data.template_size=128 \
-        data.search_size=256 \
-        "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0, size_loss: false}]" \
-        data.border_prob=0.5 train.epochs=30 train.lr=1e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
-        'train.deep_supervision={7: 1.0, 8: 1.0, 9: 1.0, 10: 1.0, 11: 1.0, 12: 1.0}' train.exit_loss=oracle \
-        train.deem_start_epoch=0 train.checkpoint_every_steps=10 train.progress=false --out "$s7" "${start[@]}"
-    fi
+    stage 7 "$s5/checkpoints/ckpt_0001_000000.pt" ckpt_0003_000000.pt "${px256[@]}" \
+      "data.datasets=[{name: uav123, root: $train_a}, {name: uav123, root: $train_b}, {name: uav123, root: $train_c, weight: 2.0}, {name: coco, root: $stills, split: train2017, weight: 3.0, size_loss: false}]" \
+      data.border_prob=0.5 train.epochs=30 train.lr=1e-4 train.lr_drop_epoch=24 train.keep_every_epochs=1 \
+      "${deep[@]}" train.checkpoint_every_steps=10
     # The bundle: stage 5's epoch 1, the best of stages 4-6 on the val split (docs/training.md); the gates were
     # trained at 64/128 only, so they are dropped (full depth).
     $py benchmarks/bundle_model.py "$s1" "$s2" "$s4" "$s5" --checkpoint "$s5/checkpoints/ckpt_0001_000000.pt" \
