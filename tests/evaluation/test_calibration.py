@@ -56,3 +56,15 @@ def test_calibration_refuses_mismatched_inputs():
         calibrate_states([np.zeros(3)], [np.zeros(2)])
     with pytest.raises(ValueError, match="matching score and IoU sequences; got 1 and 0"):
         calibrate_states([np.zeros(3)], [])
+
+
+def test_a_sequence_a_calibration_cannot_start_is_named():
+    from bdtrack.data.sequence import Sequence
+    from bdtrack.evaluation.calibration import tracking_start
+
+    boxes = np.array([[1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0], [5.0, 2.0, 3.0, 4.0]])
+    assert tracking_start(Sequence("ok", ["a.jpg", "b.jpg"], boxes)) == (2, (1.0, 2.0, 3.0, 4.0))
+    with pytest.raises(ValueError, match="sequence 'short' has 1 frames"):
+        tracking_start(Sequence("short", ["a.jpg"], boxes))
+    with pytest.raises(ValueError, match=r"sequence 'empty_box' has 3 frames or a first box \(1.0, 2.0, 0.0, 4.0\)"):
+        tracking_start(Sequence("empty_box", ["a.jpg"] * 3, np.array([[1.0, 2.0, 0.0, 4.0]] * 3)))

@@ -71,51 +71,31 @@ STATE_CALIBRATION_KEY = "state_calibration"  # metadata: how the stored state th
 
 
 def calibrate_states_of(net, sequences, source: str, device: str) -> str:
-    """Picks the state thresholds on ``sequences``, puts them into ``net.track_defaults``, prints how the lost
-    state does before and after, and returns the record of how they were chosen (JSON, for the metadata)."""
+    """Picks the state thresholds on ``sequences`` (:func:`bdtrack.evaluation.calibration.choose_states`),
+    puts them into ``net.track_defaults``, prints how the lost state does before and after, and returns how
+    they were chosen (JSON, for the metadata)."""
     import json
 
-    from bdtrack.config import track_config
-    from bdtrack.evaluation.calibration import calibrate_states, lost_precision_recall, record_states
+    from bdtrack.evaluation.calibration import choose_states
 
-    before = track_config(net.track_defaults)
-    scores, ious = record_states(net, sequences, before, device)
-    chosen = calibrate_states(scores, ious)
-    p0, r0 = lost_precision_recall(scores, ious, before.lost_threshold, before.state_window)
+    choice = choose_states(net, sequences, device)
+    c, b = choice.chosen, choice.before
     print(
-        f"target state on {len(sequences)} sequences, {chosen.frames} tracked frames ({chosen.lost_frames} lost: "
+        f"target state on {choice.sequences} sequences, {c.frames} tracked frames ({c.lost_frames} lost: "
         "IoU < 0.1 or no target), one pass without re-detection"
     )
     print("| | lost threshold | window | uncertain threshold | lost precision | lost recall |")
     print("|---|---:|---:|---:|---:|---:|")
     print(
-        f"| current | {before.lost_threshold:g} | {before.state_window} | {before.uncertain_threshold:g} | "
-        f"{p0:.3f} | {r0:.3f} |"
+        f"| current | {b.lost_threshold:g} | {b.state_window} | {b.uncertain_threshold:g} | "
+        f"{choice.before_precision:.3f} | {choice.before_recall:.3f} |"
     )
     print(
-        f"| chosen | {chosen.lost_threshold:g} | {chosen.state_window} | {chosen.uncertain_threshold:g} | "
-        f"{chosen.precision:.3f} | {chosen.recall:.3f} |"
+        f"| chosen | {c.lost_threshold:g} | {c.state_window} | {c.uncertain_threshold:g} | "
+        f"{c.precision:.3f} | {c.recall:.3f} |"
     )
-    net.track_defaults = {
-        **net.track_defaults,
-        "lost_threshold": chosen.lost_threshold,
-        "state_window": chosen.state_window,
-        "uncertain_threshold": chosen.uncertain_threshold,
-    }
-    record = {
-        "data": source,
-        "sequences": len(sequences),
-        "frames": chosen.frames,
-        "lost_frames": chosen.lost_frames,
-        "lost_precision": chosen.precision,
-        "lost_recall": chosen.recall,
-        "previous": {
-            "lost_threshold": before.lost_threshold,
-            "state_window": before.state_window,
-            "uncertain_threshold": before.uncertain_threshold,
-        },
-    }
-    return json.dumps(record, sort_keys=True)
+    net.track_defaults = {**net.track_defaults, **c.values()}
+    return json.dumps(choice.record(source), sort_keys=True)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -29,6 +29,7 @@ import torch
 from bdtrack.config import TrackConfig
 from bdtrack.data.crops import crop_window
 from bdtrack.data.sequence import Sequence, read_frame, valid_boxes
+from bdtrack.evaluation.calibration import tracking_start
 from bdtrack.evaluation.metrics import Convention, get_convention, iou, score_sequence, summarize
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.exits import rule_depths
@@ -193,10 +194,7 @@ class EveryDepthEngine(TorchEngine):
 def record_sequence(tracker: Tracker, engine: EveryDepthEngine, seq: Sequence) -> SequenceRecord:
     """Tracks ``seq`` at full depth with ``tracker`` (built on ``engine``), decoding every depth's maps
     with the tracker's own window and map-back from the same crop."""
-    n = min(len(seq.frames), len(seq.boxes))
-    if n < 2 or not valid_boxes(seq.boxes[:1])[0]:
-        raise ValueError(f"sequence {seq.name!r} has {n} frames or a first box {tuple(seq.boxes[0])} it cannot start")
-    init = tuple(float(v) for v in seq.boxes[0])
+    n, init = tracking_start(seq)
     tracker.initialize(read_frame(seq.frames[0], seq.name), init)
     boxes = np.zeros((n, len(engine.depths), 4))
     boxes[0] = init

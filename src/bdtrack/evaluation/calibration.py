@@ -51,13 +51,17 @@ class StateCalibration:
     frames: int
     lost_frames: int
 
+    def values(self) -> dict[str, float | int]:
+        """The TrackConfig values that apply it (as a model's tracking defaults)."""
+        return {
+            "lost_threshold": self.lost_threshold,
+            "state_window": self.state_window,
+            "uncertain_threshold": self.uncertain_threshold,
+        }
+
     def overrides(self) -> list[str]:
         """The ``key=value`` TrackConfig overrides that apply it."""
-        return [
-            f"lost_threshold={self.lost_threshold}",
-            f"state_window={self.state_window}",
-            f"uncertain_threshold={self.uncertain_threshold}",
-        ]
+        return [f"{k}={v}" for k, v in self.values().items()]
 
 
 def history_mean(scores: np.ndarray, window: int) -> np.ndarray:
@@ -135,6 +139,18 @@ def calibrate_states(
     return StateCalibration(lost_t, window, unc_t, p, r, int(truth.size), int(truth.sum()))
 
 
+def tracking_start(seq: TrackSequence) -> tuple[int, tuple[float, float, float, float]]:
+    """The frames a calibration pass over ``seq`` tracks (those with a frame and a row) and its first box;
+    a ValueError naming the sequence when it has fewer than two or its first box cannot start a track."""
+    from bdtrack.data.sequence import valid_boxes
+
+    n = min(len(seq.frames), len(seq.boxes))
+    first = tuple(float(v) for v in seq.boxes[0])
+    if n < 2 or not valid_boxes(seq.boxes[:1])[0]:
+        raise ValueError(f"sequence {seq.name!r} has {n} frames or a first box {first} it cannot start")
+    return n, first
+
+
 def record_states(
     net: BDTrackNet, sequences: Sequence[TrackSequence], config: TrackConfig, device: str = "cpu"
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -145,16 +161,11 @@ def record_states(
     from bdtrack.evaluation.metrics import iou
     from bdtrack.tracking import Tracker
 
-    config = dataclasses.replace(config, redetect=False)
+    tracker = Tracker.from_net(net, dataclasses.replace(config, redetect=False), device=device, backend="torch")
     all_scores, all_ious = [], []
     for seq in sequences:
-        n = min(len(seq.frames), len(seq.boxes))
-        if n < 2 or not valid_boxes(seq.boxes[:1])[0]:
-            raise ValueError(
-                f"sequence {seq.name!r} has {n} frames or a first box {tuple(seq.boxes[0])} it cannot start"
-            )
-        tracker = Tracker.from_net(net, config, device=device, backend="torch")
-        tracker.initialize(read_frame(seq.frames[0], seq.name), tuple(float(v) for v in seq.boxes[0]))
+        n, init = tracking_start(seq)
+        tracker.initialize(read_frame(seq.frames[0], seq.name), init)
         boxes, scores = [seq.boxes[0]], [1.0]
         for i in range(1, n):
             result = tracker.track(read_frame(seq.frames[i], seq.name))
@@ -169,3 +180,47 @@ def record_states(
         all_scores.append(np.asarray(scores, np.float64))
         all_ious.append(overlap)
     return all_scores, all_ious
+
+
+@dataclass(frozen=True)
+class StateChoice:
+    """State thresholds chosen for a network on some sequences, beside how its current ones did there.
+
+    Attributes:
+        chosen: The calibration.
+        before: The network's TrackConfig before (the package's defaults with its stored ones on top).
+        before_precision: The lost state's precision with ``before``'s thresholds on the same frames.
+        before_recall: Its recall.
+        sequences: Sequences scored.
+    """
+
+    chosen: StateCalibration
+    before: TrackConfig
+    before_precision: float
+    before_recall: float
+    sequences: int
+
+    def record(self, source: str) -> dict:
+        """How the thresholds were chosen, for the weights' metadata (``source``: the data, e.g. a split)."""
+        c, b = self.chosen, self.before
+        previous = {"lost_threshold": b.lost_threshold, "state_window": b.state_window}
+        return {
+            "data": source,
+            "sequences": self.sequences,
+            "frames": c.frames,
+            "lost_frames": c.lost_frames,
+            "lost_precision": c.precision,
+            "lost_recall": c.recall,
+            "previous": {**previous, "uncertain_threshold": b.uncertain_threshold},
+        }
+
+
+def choose_states(net: BDTrackNet, sequences: Sequence[TrackSequence], device: str = "cpu") -> StateChoice:
+    """Tracks ``sequences`` once with the network's own TrackConfig, re-detection off (:func:`record_states`),
+    and picks the state thresholds on those frames (:func:`calibrate_states`)."""
+    from bdtrack.config import track_config
+
+    before = track_config(net.track_defaults)
+    scores, ious = record_states(net, sequences, before, device)
+    p0, r0 = lost_precision_recall(scores, ious, before.lost_threshold, before.state_window)
+    return StateChoice(calibrate_states(scores, ious), before, p0, r0, len(sequences))
