@@ -9,8 +9,18 @@ previous box (the tracker's state reset to the truth before each frame, so error
 box, full depth): median log ratios of width and height to the truth, and the median centre error over
 the true box's side sqrt(w·h). A size head that makes tall targets square shows as a large width ratio.
 
+``components``: which parts of a hybrid (EfficientNet-Lite stem) model help on real footage. The tracker
+runs one pass (no re-detection, so that only the box's parts change) with each of its three parts, the
+score map, the offset head and the size head, taken from the network or replaced by the training-free
+part built on the network's own frozen stem features: the cosine correlation of the template's centre
+features over the search crop's (the correlation baseline, on the tracker's own crop, aligned to its
+cells), the correlation kernel's geometry for the offset, the previous size for the size. Prints AUC and
+P@20 per variant (``bdtrack`` convention). The stem features are computed a second time in PyTorch, so
+the variants' speed means nothing.
+
     python benchmarks/real_probes.py correlation --root CACHE --split real --stride 16 --crop 128
     python benchmarks/real_probes.py open-loop --root CACHE --split val --weights model.safetensors
+    python benchmarks/real_probes.py components --root CACHE --split real --weights model.safetensors
 """
 
 from __future__ import annotations
@@ -19,12 +29,17 @@ import argparse
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from bdtrack.config import TrackConfig
 from bdtrack.data.benchmarks.realclips import load_realclips
-from bdtrack.evaluation.metrics import score_sequence
+from bdtrack.data.crops import warp_crop
+from bdtrack.evaluation.metrics import score_sequence, summarize
+from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.correlation import CorrelationTracker
+from bdtrack.tracking.engine import EngineOutput
+from bdtrack.tracking.frames import check_box, to_rgb
 
 
 def correlation(sequences, stride: int, crop: int) -> None:
@@ -63,15 +78,124 @@ def open_loop(sequences, weights: str) -> None:
     )
 
 
+class PartsTracker(Tracker):
+    """The one-pass tracker with its score map fused with the stem correlation (weight ``corr``) and,
+    with ``kernel_offsets``, the correlation kernel's offsets in place of the offset head's."""
+
+    corr = 0.0
+    kernel_offsets = False
+
+    def prepare(self, stride: int = 16) -> None:
+        self.stride = stride
+        self.features = EfficientNetLiteFeatures(stride=stride).eval()
+        self.features.load_lite0()
+        self.features.requires_grad_(False)
+        self.mean = torch.tensor(LITE_MEAN).view(1, 3, 1, 1)
+        self.std = torch.tensor(LITE_STD).view(1, 3, 1, 1)
+
+    def _features(self, crop: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1)[None].float() / 255.0
+        with torch.no_grad():
+            return self.features((x - self.mean) / self.std)
+
+    def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
+        super().initialize(frame, box, where)
+        image = to_rgb(frame, self.config.color, "init frame")
+        init = check_box(box, image.shape[:2], where)
+        win = self._crop_window(init, self.config.search_factor, self.search_size)
+        f = self._features(warp_crop(image, win))
+        n, cell = f.shape[-1], self.stride * win.side / self.search_size
+        kw, kh = (max(1, min(n, round(side / cell))) for side in init[2:])
+        top, left = (n - kh) // 2, (n - kw) // 2
+        kernel = f[:, :, top : top + kh, left : left + kw]
+        self.kernel = kernel / kernel.norm().clamp_min(1e-6)
+        # The target's centre from the kernel's, in cells (x, y).
+        self.kernel_offset = (n / 2.0 - (left + kw / 2.0), n / 2.0 - (top + kh / 2.0))
+
+    def response(self, crop: np.ndarray) -> np.ndarray:
+        """Cosine similarity of the kernel at every cell, each value at the kernel centre's cell."""
+        f = self._features(crop)
+        kh, kw = self.kernel.shape[-2:]
+        num = F.conv2d(f, self.kernel, padding=(kh // 2, kw // 2))
+        energy = F.conv2d(f.pow(2).sum(1, keepdim=True), f.new_ones(1, 1, kh, kw), padding=(kh // 2, kw // 2))
+        r = num / energy.clamp_min(1e-12).sqrt()
+        # An even kernel side puts the outputs on cell borders: the mean of two neighbours is the cell's.
+        if kh % 2 == 0:
+            r = 0.5 * (r[:, :, :-1] + r[:, :, 1:])
+        if kw % 2 == 0:
+            r = 0.5 * (r[:, :, :, :-1] + r[:, :, :, 1:])
+        return r[0, 0].clamp_min(0).numpy()
+
+    def parts(self, out: EngineOutput, search: np.ndarray) -> EngineOutput:
+        """The network's maps for ``search`` with the correlation's parts in place of the chosen ones."""
+        score, offset = out.score_map, out.offset_map
+        if self.corr > 0:
+            response = self.response(search)
+            if response.shape != score.shape:
+                response = F.adaptive_avg_pool2d(torch.from_numpy(response)[None], score.shape).numpy()[0]
+            score = (1 - self.corr) * score + self.corr * response
+        if self.kernel_offsets:
+            ox, oy = self.kernel_offset
+            offset = np.stack([np.full(score.shape, 0.5 + ox), np.full(score.shape, 0.5 + oy)]).astype(np.float32)
+        return EngineOutput(score, out.size_map, offset, out.exit_layer, out.head_calls)
+
+
+class PartsEngine:
+    """The tracker's engine, its outputs passed through :meth:`PartsTracker.parts` (one-pass frames only)."""
+
+    def __init__(self, engine, tracker: PartsTracker) -> None:
+        self.engine, self.tracker = engine, tracker
+
+    def set_template(self, template: np.ndarray) -> None:
+        self.engine.set_template(template)
+
+    def run(self, search: np.ndarray) -> EngineOutput:
+        return self.tracker.parts(self.engine.run(search), search)
+
+
+# (name, correlation weight, kernel offsets, overrides) of the components probe.
+COMPONENTS = (
+    ("network: score, offsets, size", 0.0, False, ()),
+    ("network score and offsets, size held", 0.0, False, ("size_lr=0",)),
+    ("correlation centre, size held", 1.0, True, ("size_lr=0", "penalty_k=0")),
+    ("correlation score + network offsets, size held", 1.0, False, ("size_lr=0", "penalty_k=0")),
+    ("correlation centre + network size", 1.0, True, ()),
+    ("0.3 network + 0.7 correlation score, size held", 0.7, True, ("size_lr=0", "penalty_k=0")),
+)
+
+
+def components(sequences, weights: str, only: list[int] | None = None) -> None:
+    print(f"{weights}: one pass, full depth, no re-detection; {len(sequences)} targets")
+    print("| variant | AUC | P@20 |")
+    print("|---|---:|---:|")
+    for i, (name, corr, kernel_offsets, overrides) in enumerate(COMPONENTS):
+        if only and i not in only:
+            continue
+        tracker = PartsTracker.from_weights(
+            weights, backend="torch", overrides=["redetect=false", "exit_policy=full", *overrides]
+        )
+        tracker.prepare()
+        tracker.engine = PartsEngine(tracker.engine, tracker)
+        tracker.corr, tracker.kernel_offsets = corr, kernel_offsets
+        scores = []
+        for seq in sequences:
+            tracker.initialize(seq.frame(0), seq.boxes[0])
+            boxes = [seq.boxes[0]] + [tracker.track(seq.frame(i)).box for i in range(1, len(seq))]
+            scores.append(score_sequence(np.asarray(boxes), seq.boxes, absent=~seq.visible, name=seq.name))
+        s = summarize(scores)
+        print(f"| {name} | {100 * s.auc:.1f} | {100 * s.precision_20:.1f} |", flush=True)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("probe", choices=("correlation", "open-loop"))
+    p.add_argument("probe", choices=("correlation", "open-loop", "components"))
     p.add_argument("--root", required=True, help="realclips frame cache")
     p.add_argument("--split", default="real", help="realclips split (real, val, animation, all)")
     p.add_argument("--stride", type=int, default=8)
     p.add_argument("--crop", type=int, default=256)
     p.add_argument("--weights", help="bdtrack weights (open-loop)")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--variants", help="components: comma-separated row numbers (0-based) to run")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     sequences = load_realclips(args.root, args.split)
@@ -79,8 +203,12 @@ def main() -> int:
         correlation(sequences, args.stride, args.crop)
     else:
         if not args.weights:
-            p.error("open-loop needs --weights")
-        open_loop(sequences, args.weights)
+            p.error(f"{args.probe} needs --weights")
+        if args.probe == "open-loop":
+            open_loop(sequences, args.weights)
+        else:
+            only = [int(v) for v in args.variants.split(",")] if args.variants else None
+            components(sequences, args.weights, only)
     return 0
 
 
