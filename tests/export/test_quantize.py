@@ -1,4 +1,5 @@
-"""int8 graphs for ONNX Runtime: static quantisation of the export, calibrated on tracker crops; parity with fp32."""
+"""int8 graphs for ONNX Runtime and OpenVINO: static quantisation of the export, calibrated on tracker crops;
+parity with fp32."""
 
 import numpy as np
 import onnx
@@ -8,7 +9,7 @@ from tests.export.export_nets import shared_export, test_clip
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import MovingTargetClip, box_iou
 from bdtrack.export.manifest import ExportError
-from bdtrack.export.quantize import quantize_export
+from bdtrack.export.quantize import quantize_export, quantize_openvino
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engines_export import build_export_engine
 from bdtrack.tracking.int8_calibration import calibration_crops
@@ -86,20 +87,77 @@ def test_int8_folder_is_reused_and_checked(fp32_export, int8_export, crops):
 
 
 def test_int8_is_refused_where_it_does_not_run(net, fp32_export):
-    with pytest.raises(ValueError, match="precision 'int8' is not one of fp32, bf16 for the openvino backend"):
-        Tracker.from_net(net, precision="int8", backend="openvino", export_dir=fp32_export.root)
     with pytest.raises(ValueError, match="precision 'int8' is not one of fp32, bf16, fp16"):
         Tracker.from_net(net, precision="int8", backend="torch")
+
+
+# ---------------------------------------------------------------------- OpenVINO (NNCF)
+@pytest.fixture(scope="module")
+def ov_int8_full(net, fp32_export, crops):
+    """The int8 IR of the graphs the ``full`` policy runs."""
+    return quantize_openvino(fp32_export, crops, ["template", f"depth_{net.cfg.depth}"])
+
+
+def _fake_quantized(manifest, graph):
+    import openvino as ov
+
+    model = ov.Core().read_model(str(manifest.path(graph)))
+    fq = [op for op in model.get_ops() if op.get_type_name() == "FakeQuantize"]
+    consumers = {t.get_node().get_friendly_name() for op in fq for t in op.output(0).get_target_inputs()}
+    return fq, consumers
+
+
+def test_openvino_int8_quantises_the_blocks_and_keeps_the_stem_and_gates_float(net, ov_int8_full, fp32_export):
+    q = ov_int8_full.quantization
+    assert ov_int8_full.runtime_format == "openvino" and q["exit_gates"] == "float" and q["calibration_crops"] == 8
+    assert ov_int8_full.root.parent == fp32_export.root and ov_int8_full.root.name == f"int8-openvino-{q['key']}"
+    assert set(ov_int8_full.graphs) == {"template", f"depth_{net.cfg.depth}"}
+    assert not _fake_quantized(ov_int8_full, "template")[0]  # the template graph is the patch embedding: float
+    fq, consumers = _fake_quantized(ov_int8_full, f"depth_{net.cfg.depth}")
+    assert len(fq) > 4 * net.cfg.depth  # inputs and weights of qkv, proj, fc1, fc2 of every block at least
+    assert any("blocks" in name for name in consumers) and any("box_head" in name for name in consumers)
+    assert not [name for name in consumers if "patch_embed" in name or "exit_gates" in name]
+
+
+def test_openvino_int8_tracks_like_fp32(net, fp32_export, ov_int8_full):
+    clip = test_clip(20)
+    runs = []
+    for precision, folder in (("fp32", fp32_export.root), ("int8", ov_int8_full.root)):
+        engine = build_export_engine(None, "openvino", precision, "full", export_dir=folder, threads=1)
+        assert engine.runtime.effective_precision == precision
+        tracker = Tracker(engine, TrackConfig(exit_policy="full"), 128, 256)
+        tracker.initialize(clip.frame(0), clip.box(0))
+        runs.append([tracker.track(clip.frame(i)) for i in range(1, len(clip))])
+    ious = [box_iou(a.box, b.box) for a, b in zip(*runs, strict=True)]
+    assert np.mean(ious) >= 0.95, ious
+
+
+def test_openvino_int8_folder_grows_by_the_graphs_a_policy_adds(net, fp32_export, ov_int8_full, crops):
+    depth = f"depth_{net.cfg.depth}"
+    stamp = (ov_int8_full.root / f"{depth}.xml").stat().st_mtime_ns
+    assert quantize_openvino(fp32_export, crops, ["template", depth]) == ov_int8_full  # nothing to do
+    grown = quantize_openvino(fp32_export, crops, ["template", depth, "head"])
+    assert grown.root == ov_int8_full.root and set(grown.graphs) == {"template", depth, "head"}
+    assert (grown.root / f"{depth}.xml").stat().st_mtime_ns == stamp  # kept, not quantised again
+    with pytest.raises(ExportError, match="holds int8 graphs; precision 'fp32' was asked for"):
+        build_export_engine(None, "openvino", "fp32", "full", export_dir=grown.root)
+    with pytest.raises(ExportError, match="holds fp32 graphs; precision 'int8' was asked for"):
+        from bdtrack.tracking.engines_openvino import OpenVinoGraphs
+
+        OpenVinoGraphs(fp32_export, "int8")
+    with pytest.raises(ExportError, match="is not an fp32 ONNX export"):
+        quantize_openvino(grown, crops)
 
 
 @pytest.mark.slow
 def test_auto_int8_quantises_on_the_synthetic_train_split(net, tmp_path):
     tracker = Tracker.from_net(net, precision="int8", export_dir=tmp_path, threads=1)
     manifest = tracker.engine.manifest
-    assert tracker.backend.backend == "onnxruntime"
-    assert tracker.backend.reason == f"ONNX Runtime runs int8; exported the network to {manifest.root}"
+    assert tracker.backend.backend == "openvino"
+    why = "OpenVINO and NNCF are installed: OpenVINO runs int8"
+    assert tracker.backend.reason == f"{why}; exported the network to {manifest.root}"
     assert manifest.root.parent == tmp_path
     assert manifest.quantization["calibration"] == "synth train seed 0, 8 sequences x 8 frames"
     assert manifest.quantization["calibration_crops"] == 64
     again = Tracker.from_net(net, precision="int8", export_dir=tmp_path, threads=1)
-    assert again.backend.reason == f"ONNX Runtime runs int8; export reused from {manifest.root}"
+    assert again.backend.reason == f"{why}; export reused from {manifest.root}"

@@ -62,8 +62,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--precisions",
         type=_csv,
         default=("fp32", "bf16"),
-        help="comma-separated: fp32,bf16,int8 (int8: onnxruntime rows, the graphs quantised before timing; the "
-        "last column is the parity with PyTorch fp32)",
+        help="comma-separated: fp32,bf16,int8 (int8: openvino and onnxruntime rows, the graphs quantised "
+        "before timing; the last column is the parity with PyTorch fp32)",
     )
     p.add_argument(
         "--policies",

@@ -189,8 +189,9 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
         "--precision",
         default="fp32",
         choices=PRECISIONS,
-        help="network precision: bf16 in PyTorch and OpenVINO, int8 in ONNX Runtime (graphs quantised on "
-        "first use, calibrated on the synthetic train split; auto picks onnxruntime for it) (default: fp32)",
+        help="network precision: bf16 in PyTorch and OpenVINO, int8 in OpenVINO (with NNCF) or ONNX Runtime "
+        "(graphs quantised on first use, calibrated on the synthetic train split; auto picks openvino for it "
+        "when NNCF is installed, else onnxruntime) (default: fp32)",
     )
     add_export_dir_argument(p)
 

@@ -50,7 +50,7 @@ class TrackerSpec:
         model: Model preset used when the checkpoint carries no config.
         backend: What runs the network: ``auto``, ``torch``, ``onnxruntime`` or ``openvino``
             (:mod:`bdtrack.tracking.backend`).
-        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (ONNX Runtime).
+        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (OpenVINO, ONNX Runtime).
         export_dir: Where an exported backend keeps its files (None: the cache).
         threads: An exported backend's inference threads (None: its default); PyTorch's are set per process.
         trust_pickle: Allow unpickling OSTrack/AVTrack checkpoints.

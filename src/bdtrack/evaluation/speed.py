@@ -482,8 +482,8 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             row.error = "no bf16 kernels in the ONNX Runtime CPU provider"
             rows.append(row)
             continue
-        if precision == "int8" and backend != "onnxruntime":
-            row.error = "int8 runs in the onnxruntime backend (static quantisation, bdtrack.export.quantize)"
+        if precision == "int8" and backend == "torch":
+            row.error = "int8 runs in the openvino and onnxruntime backends (bdtrack.export.quantize)"
             rows.append(row)
             continue
         if precision == "bf16" and not bf16[backend]:

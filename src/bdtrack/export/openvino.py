@@ -22,15 +22,18 @@ from bdtrack.models.bdtrack import BDTrackNet
 
 log = logging.getLogger(__name__)
 
-PRECISIONS = {"fp32": "f32", "bf16": "bf16"}
+# Inference precision hint per precision; int8 graphs (FakeQuantize nodes, bdtrack.export.quantize) run their
+# quantised operations in int8 and the rest in f32.
+PRECISIONS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 
 
 def compile_config(precision: str = "fp32", threads: int | None = None) -> dict[str, Any]:
     """OpenVINO CPU properties for batch-1 tracking: latency hint, one stream, ``threads`` threads.
 
     Args:
-        precision: ``fp32`` or ``bf16`` (bf16 runs matmuls and convolutions on AMX/AVX512-bf16 where the
-            CPU has them; OpenVINO falls back to fp32 where it has not: :func:`cpu_bf16`).
+        precision: ``fp32``, ``bf16`` (bf16 runs matmuls and convolutions on AMX/AVX512-bf16 where the
+            CPU has them; OpenVINO falls back to fp32 where it has not: :func:`cpu_bf16`) or ``int8`` (for
+            int8 graphs: f32 outside their quantised operations).
         threads: Inference threads; None: OpenVINO's default (all cores).
     """
     if precision not in PRECISIONS:

@@ -1,6 +1,14 @@
-"""int8 graphs for ONNX Runtime: static post-training quantisation of the staged ONNX export.
+"""int8 graphs: static post-training quantisation of the staged ONNX export, for ONNX Runtime or OpenVINO.
 
-For CPUs without bf16 units: ``onnxruntime.quantization.quantize_static`` rewrites each graph the ONNX
+For CPUs without bf16 units. **OpenVINO** (:func:`quantize_openvino`): NNCF's ``nncf.quantize`` (transformer
+preset: SmoothQuant, fast bias correction) rewrites the graphs the engine runs into OpenVINO IR with
+FakeQuantize nodes on the Transformer blocks' linear layers and matrix products and on the head; the patch
+embedding (the EfficientNet-Lite stem of the hybrid models, the patch convolution of DeiT) and the exit gates
+stay float. Measured on the bundled hybrid model, the stem is where int8 goes wrong: with it quantised the
+score maps differ from fp32 by 0.039 on average at their worst cell and the peak moves on 21 % of crops;
+without it by 0.004 and never (``docs/deployment.md``).
+
+**ONNX Runtime** (:func:`quantize_export`): ``onnxruntime.quantization.quantize_static`` rewrites each graph the ONNX
 Runtime engine runs (``template``, ``stem``, ``block_b``, ``head``, ``depth_k``) in QDQ form: per-channel
 int8 weights and uint8 activations for the matrix products and convolutions (``MatMul``, ``Gemm``,
 ``Conv``), whose ranges come from calibration crops; everything else stays float. The exit gates stay float
@@ -22,6 +30,8 @@ import dataclasses
 import hashlib
 import json
 import logging
+import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,11 +140,19 @@ def graph_feeds(manifest: Manifest, crops: CalibrationCrops) -> dict[str, list[d
 
 # ---------------------------------------------------------------------- the int8 export
 def int8_key(calibration: str, keep_gates_float: bool, reduce_range: bool) -> str:
-    """The int8 folder's key: the calibration set (its name for the default set, else its pixels' hash)
-    and the settings."""
+    """The ONNX Runtime int8 folder's key: the calibration set (its name for the default set, else its
+    pixels' hash) and the settings."""
     settings = {"ops": QUANTIZED_OPS, "gates_float": keep_gates_float, "reduce_range": reduce_range, "v": 1}
+    return _key(calibration, settings)
+
+
+def _key(calibration: str, settings: dict[str, Any]) -> str:
     h = hashlib.sha256((calibration + json.dumps(settings, sort_keys=True)).encode())
     return h.hexdigest()[:16]
+
+
+def _calibration_name(crops: CalibrationCrops | DeferredCrops) -> str:
+    return crops.source if isinstance(crops, DeferredCrops) else crops.digest()
 
 
 def quantize_export(
@@ -160,7 +178,7 @@ def quantize_export(
     if manifest.runtime_format != "onnx" or manifest.quantization:
         raise ExportError(f"export {manifest.root} is not an fp32 ONNX export; int8 quantises one")
     reduce_range = not cpu_has_vnni() if reduce_range is None else reduce_range
-    key = int8_key(crops.source if isinstance(crops, DeferredCrops) else crops.digest(), keep_gates_float, reduce_range)
+    key = int8_key(_calibration_name(crops), keep_gates_float, reduce_range)
     assert manifest.root is not None
     out = Path(out_dir) if out_dir is not None else manifest.root / f"int8-{key}"
     if (out / "manifest.json").is_file():
@@ -241,3 +259,102 @@ def _quantize_graphs(
         graphs[name] = dataclasses.replace(manifest.graphs[name], file=file)
         log.info("int8: quantised %s", out / file)
     return graphs
+
+
+# ---------------------------------------------------------------------- OpenVINO (NNCF)
+# Nodes NNCF leaves float: the patch embedding (the CNN stem of the hybrid models) and the exit gates.
+OPENVINO_FLOAT_NODES = (".*patch_embed.*", ".*exit_gates.*")
+# Graphs with nothing worth quantising (the template graph is the patch embedding alone): kept float.
+OPENVINO_FLOAT_GRAPHS = ("template",)
+
+
+def quantize_openvino(
+    manifest: Manifest,
+    crops: CalibrationCrops | DeferredCrops,
+    graphs: list[str] | None = None,
+    out_dir: str | Path | None = None,
+) -> Manifest:
+    """Writes OpenVINO int8 IR of the graphs of an fp32 ONNX export, with NNCF; reused across runs.
+
+    Args:
+        manifest: An fp32 ONNX export (:func:`bdtrack.export.onnx.export_onnx`).
+        crops: The calibration crops, or crops to make only when graphs are missing.
+        graphs: The graphs to have (default: every graph the exported engine can run); a folder that
+            already holds some of them gets only the missing ones.
+        out_dir: Target folder; None: ``<export>/int8-openvino-<key>`` (key: calibration set and settings).
+
+    Returns:
+        The int8 export's manifest (``quantization`` says how it was made).
+    """
+    if manifest.runtime_format != "onnx" or manifest.quantization:
+        raise ExportError(f"export {manifest.root} is not an fp32 ONNX export; int8 quantises one")
+    settings = {"method": "nncf", "preset": "transformer", "float": OPENVINO_FLOAT_NODES, "v": 1}
+    key = _key(_calibration_name(crops), settings)
+    assert manifest.root is not None
+    out = Path(out_dir) if out_dir is not None else manifest.root / f"int8-openvino-{key}"
+    wanted = [n for n in (graphs or manifest.graphs) if n not in ("full", "trackervit")]
+    have: dict[str, Any] = {}
+    if (out / "manifest.json").is_file():
+        cached = read_manifest(out)
+        if (cached.quantization or {}).get("key") == key and cached.weights_sha256 == manifest.weights_sha256:
+            if all(n in cached.graphs for n in wanted):
+                return cached
+            have = dict(cached.graphs)
+    if isinstance(crops, DeferredCrops):
+        crops = crops.make()
+    missing = [n for n in wanted if n not in have]
+    log.info("int8 (OpenVINO): calibrating %d graphs on %s", len(missing), crops.source)
+    feeds = graph_feeds(manifest, crops)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in missing:
+        have[name] = _quantize_openvino_graph(manifest, name, feeds[name], out)
+    int8 = dataclasses.replace(
+        manifest,
+        runtime_format="openvino",
+        graphs=have,
+        data_files=(),
+        root=out,
+        quantization={
+            "key": key,
+            "method": "nncf.quantize, transformer preset (SmoothQuant, fast bias correction)",
+            "weights": "int8 per channel",
+            "activations": "int8 per tensor",
+            "float": list(OPENVINO_FLOAT_NODES),
+            "float_graphs": [n for n in have if n in OPENVINO_FLOAT_GRAPHS],
+            "exit_gates": "float",
+            "calibration": crops.source,
+            "calibration_crops": sum(len(xs) for xs in crops.searches),
+        },
+    )
+    int8.write(out)
+    return int8
+
+
+def _quantize_openvino_graph(manifest: Manifest, name: str, feeds: list[dict[str, np.ndarray]], out: Path) -> Any:
+    """One graph as int8 IR (``<name>.xml``/``.bin``, float weights where it stays float)."""
+    ov = require("openvino", "int8 quantisation for OpenVINO")
+    model = ov.Core().read_model(str(manifest.path(name)))
+    if name not in OPENVINO_FLOAT_GRAPHS:
+        nncf = require("nncf", "int8 quantisation for OpenVINO")
+        # NNCF logs every node it leaves float at INFO: hundreds of lines for the CNN stem.
+        nncf_log = logging.getLogger("nncf")
+        level = nncf_log.level
+        nncf_log.setLevel(logging.WARNING)
+        try:
+            model = nncf.quantize(
+                model,
+                nncf.Dataset(feeds),
+                model_type=nncf.ModelType.TRANSFORMER,
+                subset_size=len(feeds),
+                ignored_scope=nncf.IgnoredScope(patterns=list(OPENVINO_FLOAT_NODES), validate=False),
+            )
+        finally:
+            nncf_log.setLevel(level)
+    file = f"{name}.xml"
+    # Written in a temporary folder, then moved in (.bin first); the manifest, written last, lists it.
+    with tempfile.TemporaryDirectory(prefix=f".{name}-", dir=out) as tmp:
+        ov.save_model(model, str(Path(tmp) / file), compress_to_fp16=False)
+        os.replace(Path(tmp) / f"{name}.bin", out / f"{name}.bin")
+        os.replace(Path(tmp) / file, out / file)
+    log.info("int8 (OpenVINO): quantised %s", out / file)
+    return dataclasses.replace(manifest.graphs[name], file=file)

@@ -3,7 +3,8 @@
 ``auto`` (the default of :class:`~bdtrack.tracking.Tracker` and the CLIs) runs OpenVINO on the CPU when it
 is installed and the network exports, and PyTorch otherwise: on a CPU OpenVINO's fp32 is 1.9 to 2.3 times
 PyTorch's for these networks (``bdtrack bench``; docs/deployment.md). It keeps PyTorch for what only
-PyTorch runs: a CUDA device, fp16, and the exit policies that run the head at every depth. Every choice
+PyTorch runs: a CUDA device, fp16, and the exit policies that run the head at every depth; int8 runs in
+OpenVINO when NNCF is installed, else in ONNX Runtime. Every choice
 carries its reason, which the library logs and the CLIs print. The export goes to the cache
 (:func:`~bdtrack.tracking.engines_export.cache_root`), keyed by the hash of the config and weights, so
 later runs of the same network reuse it; the precision is chosen when the graphs are compiled.
@@ -16,6 +17,7 @@ segfault, Makefile).
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import os
 import time
@@ -83,9 +85,10 @@ def build_engine(
         net: The network.
         backend: ``auto``, ``torch``, ``onnxruntime`` or ``openvino``. ``auto``: OpenVINO on the CPU when it
             is installed and ``net`` exports (the failure is logged as a warning), else PyTorch. ``int8``
-            runs in ONNX Runtime only, so ``auto`` picks it there.
+            runs in the exported backends only: ``auto`` picks OpenVINO when NNCF (its quantiser) is
+            installed too, else ONNX Runtime.
         device: Where PyTorch runs the network; the exported backends need the CPU.
-        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (ONNX Runtime).
+        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (OpenVINO, ONNX Runtime).
         exit_policy: The exit policy (:class:`~bdtrack.config.ExitPolicy`, or its text).
         export_dir: Export folder of an exported backend (None: the cache).
         threads: Inference threads of an exported backend (None: its default).
@@ -114,7 +117,7 @@ def build_engine(
         return engine, BackendChoice(forced, "auto", why)
     reason = _torch_only(device, precision, exit_policy)
     if reason is None:
-        target = "onnxruntime" if precision == "int8" else "openvino"
+        target = _int8_backend() if precision == "int8" else "openvino"
         engine, reason = _try_export(net, target, precision, exit_policy, export_dir, threads)
         if engine is not None:
             choice = BackendChoice(target, "auto", reason)
@@ -123,6 +126,11 @@ def build_engine(
     choice = BackendChoice("torch", "auto", reason)
     log.info("%s", choice.describe())
     return TorchEngine(net, device, exit_policy, precision), choice
+
+
+def _int8_backend() -> str:
+    """OpenVINO when it and NNCF (its quantiser) are installed, else ONNX Runtime."""
+    return "openvino" if all(importlib.util.find_spec(m) for m in ("openvino", "nncf")) else "onnxruntime"
 
 
 def _try_export(
@@ -139,7 +147,14 @@ def _try_export(
     except RuntimeError as err:  # the exporter's and the runtimes' errors (ExportError, a ValueError, is raised)
         log.warning("backend auto: %s cannot run this network, PyTorch runs it: %s", backend, err)
         return None, f"{backend} could not export or compile the network ({type(err).__name__}; see the warning)"
-    why = "ONNX Runtime runs int8" if precision == "int8" else "OpenVINO is installed, the fastest CPU backend"
+    why = (
+        {
+            "openvino": "OpenVINO and NNCF are installed: OpenVINO runs int8",
+            "onnxruntime": "NNCF is not installed: ONNX Runtime runs int8",
+        }[backend]
+        if precision == "int8"
+        else "OpenVINO is installed, the fastest CPU backend"
+    )
     # A manifest older than this call: the export (or its int8 graphs) came from the cache.
     reused = (engine.manifest.root / "manifest.json").stat().st_mtime < started
     return engine, f"{why}; {'export reused from' if reused else 'exported the network to'} {engine.manifest.root}"

@@ -268,9 +268,10 @@ def build_export_engine(
     Args:
         net: The network; None runs the export in ``export_dir`` as it is.
         backend: ``onnxruntime`` or ``openvino``.
-        precision: ``fp32``; ``bf16`` (OpenVINO only); ``int8`` (ONNX Runtime only: the int8 graphs of
-            :func:`bdtrack.export.quantize.quantize_export`, calibrated on the synthetic train split, in a
-            subfolder of the export, made on first use).
+        precision: ``fp32``; ``bf16`` (OpenVINO only); ``int8``: the int8 graphs of
+            :func:`bdtrack.export.quantize.quantize_openvino` (OpenVINO: the graphs this policy runs) or
+            :func:`~bdtrack.export.quantize.quantize_export` (ONNX Runtime), calibrated on the synthetic
+            train split, in a subfolder of the export, made on first use.
         exit_policy: ``dynamic``, ``full`` or ``fixed:k``.
         export_dir: Export folder to use or create; None: the cache (:func:`cache_root`).
         threads: Inference threads; None: the runtime's default (all cores).
@@ -291,10 +292,16 @@ def build_export_engine(
     else:
         manifest = ensure_export(net, export_dir)
     if precision == "int8" and not manifest.quantization:
-        from bdtrack.export.quantize import quantize_export
+        from bdtrack.export.quantize import quantize_export, quantize_openvino
         from bdtrack.tracking.int8_calibration import default_calibration
 
         size = manifest.preprocessing
         calibration = default_calibration(size["template"]["size"], size["search"]["size"])
-        manifest = quantize_export(manifest, calibration)  # its int8 subfolder, made on first use
+        # Its int8 subfolder, made on first use (OpenVINO: only the graphs this policy runs).
+        if backend == "openvino":
+            fp32 = ExportedEngine(runtime_cls(manifest, "fp32", threads), manifest, exit_policy, speculate)
+            graphs = [name.partition(":")[0] for name in fp32.graphs_used()]
+            manifest = quantize_openvino(manifest, calibration, graphs)
+        else:
+            manifest = quantize_export(manifest, calibration)
     return ExportedEngine(runtime_cls(manifest, precision, threads), manifest, exit_policy, speculate)

@@ -1,6 +1,7 @@
 """OpenVINO runtime for :class:`~bdtrack.tracking.engines_export.ExportedEngine`.
 
-Each graph is compiled on first use (latency hint, one stream, bf16 or fp32 inference precision) with one
+Each graph is compiled on first use (latency hint, one stream, bf16 or fp32 inference precision;
+the int8 graphs of :func:`bdtrack.export.quantize.quantize_openvino` in int8 where they are quantised) with one
 infer request that keeps its own input buffers: the crop is copied into the request's ``search`` tensor,
 the template tokens are bound once per track, and tokens pass from one request to the next as the
 producing request's output tensor (no copy). In bf16 the tokens between graphs travel as bf16, which is
@@ -16,7 +17,7 @@ import numpy as np
 
 from bdtrack.export import require
 from bdtrack.export.graphs import MAP_OUTPUTS
-from bdtrack.export.manifest import Manifest
+from bdtrack.export.manifest import ExportError, Manifest
 from bdtrack.export.openvino import PRECISIONS, compile_config
 from bdtrack.tracking.engine import DepthResult, Maps
 
@@ -30,7 +31,8 @@ class OpenVinoGraphs:
 
     Args:
         manifest: The export.
-        precision: ``fp32`` or ``bf16``.
+        precision: ``fp32``, ``bf16``, or ``int8`` for an int8 export
+            (:func:`bdtrack.export.quantize.quantize_openvino`).
         threads: Inference threads; None: OpenVINO's default (all cores).
     """
 
@@ -43,6 +45,9 @@ class OpenVinoGraphs:
     def __init__(self, manifest: Manifest, precision: str = "fp32", threads: int | None = None) -> None:
         self.check(precision)
         self._ov = require("openvino", _WHAT)
+        if (precision == "int8") != bool(manifest.quantization):
+            have = "int8" if manifest.quantization else "fp32"
+            raise ExportError(f"export {manifest.root} holds {have} graphs; precision {precision!r} was asked for")
         self.manifest = manifest
         self.precision = precision
         self.config = compile_config(precision, threads)
@@ -53,7 +58,7 @@ class OpenVinoGraphs:
         self._template_tokens: Any = None
         # What the CPU plugin compiled a bf16 request to (bf16, or fp32 where it has no bf16: cpu_bf16()); None
         # until the first compile. fp32 for fp32.
-        self.effective_precision: str | None = None if precision == "bf16" else "fp32"
+        self.effective_precision: str | None = None if precision == "bf16" else precision
 
     def request(self, name: str) -> Any:
         """The (compiled on first use) infer request of graph ``name`` (``name:maps``: only its maps)."""
