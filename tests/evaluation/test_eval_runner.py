@@ -464,3 +464,42 @@ def test_run_benchmark_runs_one_shard_and_writes_its_record(tmp_path, bench):
     assert lines[1].startswith("  20 frames, ") and lines[1].endswith(
         " frames kept the last box after an OpenCV failure"
     )
+
+
+def test_a_results_folder_of_another_setup_is_refused_and_kept(tmp_path, bench):
+    from bdtrack.evaluation import run_benchmark
+
+    root, _ = bench
+    out = tmp_path / "res"
+    first = run_benchmark(uav123(root), TrackerSpec("opencv", "mosse"), out, dataset="uav123", progress=False)
+    assert len(first.summary.done) == 2
+    setup = json.loads((out / "eval_setup.json").read_text())
+    assert setup["tracker"]["name"] == "mosse" and setup["dataset"] == "uav123" and setup["int_results"] is False
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    # The same setup resumes (skips what is done); workers and threads are not part of the setup.
+    again = run_benchmark(
+        uav123(root), TrackerSpec("opencv", "mosse", threads=1), out, dataset="uav123", workers=2, progress=False
+    )
+    assert [o.status for o in again.summary.outcomes] == ["skipped", "skipped"]
+    with pytest.raises(ValueError, match=r"holds a run of another setup \(tracker.name: 'mosse' -> 'kcf'; "):
+        run_benchmark(uav123(root), TrackerSpec("opencv", "kcf"), out, dataset="uav123", progress=False)
+    with pytest.raises(ValueError, match=r"int_results: False -> True"):
+        run_benchmark(uav123(root), TrackerSpec("opencv", "mosse"), out, dataset="uav123", integer=True, progress=False)
+    kept = {p.name: p.read_bytes() for p in out.iterdir() if p.name != "eval_run.json"}
+    assert kept == {k: v for k, v in before.items() if k != "eval_run.json"}  # nothing written was lost
+    # --overwrite reruns every sequence under the new setup, which becomes the folder's.
+    third = run_benchmark(
+        uav123(root), TrackerSpec("opencv", "kcf"), out, dataset="uav123", overwrite=True, progress=False
+    )
+    assert len(third.summary.done) == 2
+    assert json.loads((out / "eval_setup.json").read_text())["tracker"]["name"] == "kcf"
+
+
+def test_the_setup_names_the_weights_by_their_bytes(tmp_path):
+    from bdtrack.evaluation.eval_run import run_setup
+
+    weights = tmp_path / "w.safetensors"
+    weights.write_bytes(b"abc")
+    setup = run_setup(TrackerSpec(weights=str(weights)), "uav123", None, False)
+    # SHA-256 of b"abc" (FIPS 180-2, appendix B.1).
+    assert setup["tracker"]["weights_sha256"] == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"

@@ -77,7 +77,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="write pytracking/OSTrack results: tab-separated, truncated to integers",
     )
-    p.add_argument("--overwrite", action="store_true", help="rerun sequences that already have results")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="rerun sequences that already have results (also: replace a --out folder's run of another setup)",
+    )
     add_progress_argument(p)
     p.set_defaults(func=run)
 
