@@ -1,4 +1,4 @@
-"""Two probes of the real-footage splits (``realclips``) that ``bdtrack eval`` does not give.
+"""Three probes of the real-footage splits (``realclips``) that ``bdtrack eval`` does not give.
 
 ``correlation``: the training-free correlation tracker at another feature stride and crop size (what
 resolution the stem's features allow without any training); prints the mean AUC over the split's
