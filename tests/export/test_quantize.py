@@ -107,7 +107,7 @@ def _fake_quantized(manifest, graph):
     return fq, consumers
 
 
-def test_openvino_int8_quantises_the_blocks_and_keeps_the_stem_and_gates_float(net, ov_int8_full, fp32_export):
+def test_openvino_int8_quantises_the_blocks_and_keeps_stem_head_and_gates_float(net, ov_int8_full, fp32_export):
     q = ov_int8_full.quantization
     assert ov_int8_full.runtime_format == "openvino" and q["exit_gates"] == "float" and q["calibration_crops"] == 8
     assert ov_int8_full.root.parent == fp32_export.root and ov_int8_full.root.name == f"int8-openvino-{q['key']}"
@@ -115,8 +115,8 @@ def test_openvino_int8_quantises_the_blocks_and_keeps_the_stem_and_gates_float(n
     assert not _fake_quantized(ov_int8_full, "template")[0]  # the template graph is the patch embedding: float
     fq, consumers = _fake_quantized(ov_int8_full, f"depth_{net.cfg.depth}")
     assert len(fq) > 4 * net.cfg.depth  # inputs and weights of qkv, proj, fc1, fc2 of every block at least
-    assert any("blocks" in name for name in consumers) and any("box_head" in name for name in consumers)
-    assert not [name for name in consumers if "patch_embed" in name or "exit_gates" in name]
+    assert any("blocks" in name for name in consumers)
+    assert not [name for name in consumers if any(part in name for part in ("patch_embed", "box_head", "exit_gates"))]
 
 
 def test_openvino_int8_tracks_like_fp32(net, fp32_export, ov_int8_full):

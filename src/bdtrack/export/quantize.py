@@ -2,11 +2,12 @@
 
 For CPUs without bf16 units. **OpenVINO** (:func:`quantize_openvino`): NNCF's ``nncf.quantize`` (transformer
 preset: SmoothQuant, fast bias correction) rewrites the graphs the engine runs into OpenVINO IR with
-FakeQuantize nodes on the Transformer blocks' linear layers and matrix products and on the head; the patch
-embedding (the EfficientNet-Lite stem of the hybrid models, the patch convolution of DeiT) and the exit gates
-stay float. Measured on the bundled hybrid model, the stem is where int8 goes wrong: with it quantised the
-score maps differ from fp32 by 0.039 on average at their worst cell and the peak moves on 21 % of crops;
-without it by 0.004 and never (``docs/deployment.md``).
+FakeQuantize nodes on the Transformer blocks' linear layers and matrix products; the patch embedding (the
+EfficientNet-Lite stem of the hybrid models, the patch convolution of DeiT), the head and the exit gates stay
+float. Measured on the bundled hybrid model (``docs/deployment.md``): with the stem quantised the score maps
+differ from fp32 by 0.039 on average at their worst cell and the peak moves on 21 % of crops (stem float:
+0.004, never); with the head quantised the size maps lose precision (synthetic test subset: AUC −3.0, P@20
+unchanged; head float: +0.1).
 
 **ONNX Runtime** (:func:`quantize_export`): ``onnxruntime.quantization.quantize_static`` rewrites each graph the ONNX
 Runtime engine runs (``template``, ``stem``, ``block_b``, ``head``, ``depth_k``) in QDQ form: per-channel
@@ -262,8 +263,8 @@ def _quantize_graphs(
 
 
 # ---------------------------------------------------------------------- OpenVINO (NNCF)
-# Nodes NNCF leaves float: the patch embedding (the CNN stem of the hybrid models) and the exit gates.
-OPENVINO_FLOAT_NODES = (".*patch_embed.*", ".*exit_gates.*")
+# Nodes NNCF leaves float: the patch embedding (the CNN stem of the hybrid models), the head and the exit gates.
+OPENVINO_FLOAT_NODES = (".*patch_embed.*", ".*exit_gates.*", ".*box_head.*")
 # Graphs with nothing worth quantising (the template graph is the patch embedding alone): kept float.
 OPENVINO_FLOAT_GRAPHS = ("template",)
 
@@ -317,6 +318,7 @@ def quantize_openvino(
         quantization={
             "key": key,
             "method": "nncf.quantize, transformer preset (SmoothQuant, fast bias correction)",
+            "quantized": "the Transformer blocks' linear layers and matrix products",
             "weights": "int8 per channel",
             "activations": "int8 per tensor",
             "float": list(OPENVINO_FLOAT_NODES),
