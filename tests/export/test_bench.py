@@ -20,6 +20,7 @@ from bdtrack.evaluation.speed import (
     box_iou,
     format_table,
     hardware_info,
+    physical_cores,
     run_bench,
     spread_exit_gates,
 )
@@ -152,8 +153,21 @@ def test_hardware_info_names_the_cpu():
     assert info["cores"] == int(cpu["Core(s) per socket"]) * int(cpu["Socket(s)"])
     flags = set(cpu["Flags"].split())
     assert (info["amx_bf16"], info["avx512_bf16"]) == ("amx_bf16" in flags, "avx512_bf16" in flags)
+    assert info["int8_dot"] == bool(flags & {"avx512_vnni", "avx_vnni", "amx_int8"})
     assert info["hypervisor"] == ("Hypervisor vendor" in cpu)
     assert info["bf16"] == bf16_support("auto")
+
+
+def test_physical_cores_count_every_socket():
+    def processor(n, socket, core):
+        return f"processor\t: {n}\nphysical id\t: {socket}\ncore id\t\t: {core}\nflags\t\t: fpu\n"
+
+    # Two sockets of two cores with two hyperthreads each: core ids 0 and 1 repeat on both sockets.
+    layout = [(0, 0), (0, 1), (1, 0), (1, 1)] * 2
+    text = "\n".join(processor(n, s, c) for n, (s, c) in enumerate(layout))
+    assert physical_cores(text) == 4
+    assert physical_cores(processor(0, 0, 3)) == 1
+    assert physical_cores("processor\t: 0\nflags\t\t: fpu\n") == 0  # no core ids (some VMs, Arm)
 
 
 def test_size_option():

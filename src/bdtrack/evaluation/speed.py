@@ -153,6 +153,18 @@ def track_step_ms(net: BDTrackNet, runs: int = 30, warmup: int = 5, policy: str 
 
 
 # ---------------------------------------------------------------------- the machine
+def physical_cores(cpuinfo: str) -> int:
+    """Physical cores in a ``/proc/cpuinfo`` text: distinct (physical id, core id) pairs over its processors
+    (core ids repeat on every socket); 0 when it names none."""
+    cores = set()
+    for block in cpuinfo.split("\n\n"):
+        core = re.search(r"^core id\s*:\s*(\d+)$", block, re.M)
+        if core:
+            socket = re.search(r"^physical id\s*:\s*(\d+)$", block, re.M)
+            cores.add((socket.group(1) if socket else "0", core.group(1)))
+    return len(cores)
+
+
 def hardware_info() -> dict[str, Any]:
     """CPU model, core count and matrix-unit flags (from /proc/cpuinfo and ``os``), plus versions."""
     from bdtrack.utils.env import environment_info
@@ -171,8 +183,9 @@ def hardware_info() -> dict[str, Any]:
     number = re.search(r"^model\s*:\s*(\d+)$", text, re.M)
     if family and number:
         info["cpu_family_model"] = f"{family.group(1)}/{number.group(1)}"
-    info["cores"] = len(set(re.findall(r"^core id\s*:\s*(\d+)$", text, re.M))) or os.cpu_count()
+    info["cores"] = physical_cores(text) or os.cpu_count()
     info["amx_bf16"] = "amx_bf16" in flag_set
+    info["int8_dot"] = bool({"avx512_vnni", "avx_vnni", "amx_int8"} & flag_set)
     info["avx512_bf16"] = "avx512_bf16" in flag_set
     info["hypervisor"] = "hypervisor" in flag_set
     info.update(environment_info())
@@ -556,7 +569,8 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"hardware: {hw['cpu_model']} (family/model {hw.get('cpu_family_model', '?')}), {hw['cores']} cores, "
         f"{hw['cpu_count']} logical CPUs, "
-        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
+        f"AMX-bf16 {'yes' if hw['amx_bf16'] else 'no'}, int8 dot products (VNNI/AMX-int8) "
+        f"{'yes' if hw.get('int8_dot') else 'no'}{' (virtual machine)' if hw.get('hypervisor') else ''}; "
         f"bf16 in PyTorch {'yes' if hw['bf16']['torch'] else 'no'}, in OpenVINO "
         f"{'yes' if hw['bf16']['openvino'] else 'no'}; "
         f"threads {result['threads']}; torch {hw['torch']}, onnxruntime {hw.get('onnxruntime')}, "
