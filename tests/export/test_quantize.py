@@ -132,6 +132,23 @@ def test_openvino_int8_tracks_like_fp32(net, fp32_export, ov_int8_full):
     assert np.mean(ious) >= 0.95, ious
 
 
+def test_openvino_int8_keeps_the_early_exit(net, fp32_export, crops, tmp_path):
+    int8 = quantize_openvino(fp32_export, crops, out_dir=tmp_path / "int8")  # every graph the engine can run
+    assert {"stem", "head", f"block_{net.cfg.depth - 1}"} <= set(int8.graphs)
+    clip = test_clip(20)
+    runs = []
+    for precision, folder in (("fp32", fp32_export.root), ("int8", int8.root)):
+        engine = build_export_engine(None, "openvino", precision, export_dir=folder, threads=1)
+        tracker = Tracker(engine, TrackConfig(), 128, 256)
+        tracker.initialize(clip.frame(0), clip.box(0))
+        runs.append([tracker.track(clip.frame(i)) for i in range(1, len(clip))])
+    assert len({r.exit_layer for r in runs[0]}) > 1  # the gates really vary the depth here
+    ious = [box_iou(a.box, b.box) for a, b in zip(*runs, strict=True)]
+    same_exit = np.mean([a.exit_layer == b.exit_layer for a, b in zip(*runs, strict=True)])
+    assert np.mean(ious) >= 0.95, ious
+    assert same_exit >= 0.6, (same_exit, [r.exit_layer for r in runs[0]], [r.exit_layer for r in runs[1]])
+
+
 def test_openvino_int8_folder_grows_by_the_graphs_a_policy_adds(net, fp32_export, ov_int8_full, crops):
     depth = f"depth_{net.cfg.depth}"
     stamp = (ov_int8_full.root / f"{depth}.xml").stat().st_mtime_ns
