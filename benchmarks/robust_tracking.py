@@ -2,12 +2,15 @@
 re-appearances recovered, and a calibration of the state thresholds.
 
     python benchmarks/robust_tracking.py ROOT --variant one_pass --variant default \
-        --variant 'k0.1:penalty_k=0.1,size_lr=0.3' [--sequences 8] [--calibrate default] [--json OUT]
+        --variant 'k0.1:penalty_k=0.1,size_lr=0.3' [--sequences 8] [--calibrate default] [--json OUT] \
+        [--threads 2]
 
 A variant is NAME or NAME:key=value,...; ``one_pass`` starts from ``TrackConfig.one_pass()`` (the paper),
 every other name from the weights' tracking defaults (``TrackConfig()`` and what the weights store).
 Choose defaults on a train-seed folder (validation), never on the test split.
-Every variant runs with the same network (the bundled model unless --weights).
+Every variant runs with the same network (the bundled model unless --weights), in the ``auto`` backend with
+``--threads`` threads (PyTorch's and the exported backend's). Frames are decoded as they are tracked, so a
+long sequence is never held in memory.
 """
 
 from __future__ import annotations
@@ -54,11 +57,13 @@ def reappearances(gt: np.ndarray, min_gap: int = 5) -> list[int]:
     return out
 
 
-def run_variant(net, config: TrackConfig, frames: list[np.ndarray], gt: np.ndarray) -> dict:
-    tracker = Tracker.from_net(net, config)
-    tracker.initialize(frames[0], gt[0])
+def run_variant(net, config: TrackConfig, seq: Sequence, threads: int) -> dict:
+    gt = seq.boxes
+    tracker = Tracker.from_net(net, config, threads=threads)
+    tracker.initialize(seq.frame(0), gt[0])
     boxes, scores, states, seconds = [tuple(gt[0])], [1.0], ["tracked"], []
-    for frame in frames[1:]:
+    for i in range(1, len(seq)):
+        frame = seq.frame(i)
         t0 = time.perf_counter()
         res = tracker.track(frame)
         seconds.append(time.perf_counter() - t0)
@@ -76,11 +81,12 @@ def main() -> None:
     p.add_argument("--weights", default=None)
     p.add_argument("--calibrate", default=None, help="variant whose scores calibrate the state thresholds")
     p.add_argument("--json", default=None)
+    p.add_argument("--threads", type=int, default=1, help="inference threads (default 1)")
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     net = load_model(args.weights)
     variants = [parse_variant(v, net.track_defaults) for v in args.variant]
     sequences: list[Sequence] = load_uav123(Path(args.root))
@@ -100,11 +106,10 @@ def main() -> None:
         for name, _ in variants
     }
     for seq in sequences:
-        frames = [seq.frame(i) for i in range(len(seq))]
         gt = seq.boxes
         back = reappearances(gt)
         for name, cfg in variants:
-            r = run_variant(net, cfg, frames, gt)
+            r = run_variant(net, cfg, seq, args.threads)
             row = rows[name]
             score = score_sequence(r["boxes"], gt, name=seq.name)
             row["auc"].append(score.auc)
