@@ -12,7 +12,8 @@ unchanged; head float: +0.1).
 **ONNX Runtime** (:func:`quantize_export`): ``onnxruntime.quantization.quantize_static`` rewrites each graph the ONNX
 Runtime engine runs (``template``, ``stem``, ``block_b``, ``head``, ``depth_k``) in QDQ form: per-channel
 int8 weights and uint8 activations for the matrix products and convolutions (``MatMul``, ``Gemm``,
-``Conv``), whose ranges come from calibration crops; everything else stays float. The exit gates stay float
+``Conv``) of the Transformer blocks, whose ranges come from calibration crops; everything else stays float,
+the patch embedding and the head too, for the reasons above (``FLOAT_PARTS``). The exit gates stay float
 too (``keep_gates_float``): each is one small linear layer whose score the exit rule compares with a
 threshold, so its error would move exits for no speed. On CPUs without VNNI (AVX2 only) the weights use 7
 bits (``reduce_range``): their u8×s8 products saturate in 16 bits otherwise.
@@ -48,6 +49,8 @@ log = logging.getLogger(__name__)
 
 # The operators quantised (the matrix products and convolutions: nearly all of the time).
 QUANTIZED_OPS = ("MatMul", "Gemm", "Conv")
+# Modules left float in both runtimes: the patch embedding (the CNN stem of the hybrid models) and the head.
+FLOAT_PARTS = ("patch_embed", "box_head")
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,13 @@ def graph_feeds(manifest: Manifest, crops: CalibrationCrops) -> dict[str, list[d
 def int8_key(calibration: str, keep_gates_float: bool, reduce_range: bool) -> str:
     """The ONNX Runtime int8 folder's key: the calibration set (its name for the default set, else its
     pixels' hash) and the settings."""
-    settings = {"ops": QUANTIZED_OPS, "gates_float": keep_gates_float, "reduce_range": reduce_range, "v": 1}
+    settings = {
+        "ops": QUANTIZED_OPS,
+        "float": FLOAT_PARTS,
+        "gates_float": keep_gates_float,
+        "reduce_range": reduce_range,
+        "v": 2,
+    }
     return _key(calibration, settings)
 
 
@@ -211,6 +220,7 @@ def quantize_export(
             "ops": list(QUANTIZED_OPS),
             "weights": "int8 per channel" + (" (7-bit range)" if reduce_range else ""),
             "activations": "uint8 per tensor",
+            "float": list(FLOAT_PARTS),
             "exit_gates": "float" if keep_gates_float else "int8",
             "calibration": crops.source,
             "calibration_crops": sum(len(xs) for xs in crops.searches),
@@ -241,7 +251,8 @@ def _quantize_graphs(
     for name in names:
         src = manifest.path(name)
         model = onnx.load(str(src), load_external_data=False)
-        exclude = [n.name for n in model.graph.node if keep_gates_float and "exit_gates" in n.name]
+        parts = (*FLOAT_PARTS, "exit_gates") if keep_gates_float else FLOAT_PARTS
+        exclude = [n.name for n in model.graph.node if any(part in n.name for part in parts)]
         file = f"{name}.onnx"
         with atomic_path(out / file) as tmp:
             quant.quantize_static(
@@ -264,7 +275,7 @@ def _quantize_graphs(
 
 # ---------------------------------------------------------------------- OpenVINO (NNCF)
 # Nodes NNCF leaves float: the patch embedding (the CNN stem of the hybrid models), the head and the exit gates.
-OPENVINO_FLOAT_NODES = (".*patch_embed.*", ".*exit_gates.*", ".*box_head.*")
+OPENVINO_FLOAT_NODES = tuple(f".*{part}.*" for part in (*FLOAT_PARTS, "exit_gates"))
 # Graphs with nothing worth quantising (the template graph is the patch embedding alone): kept float.
 OPENVINO_FLOAT_GRAPHS = ("template",)
 
