@@ -493,6 +493,12 @@ def test_a_results_folder_of_another_setup_is_refused_and_kept(tmp_path, bench):
     )
     assert len(third.summary.done) == 2
     assert json.loads((out / "eval_setup.json").read_text())["tracker"]["name"] == "kcf"
+    # A folder whose results are gone takes any setup (its eval_setup.json alone decides nothing).
+    for p in out.glob("*.txt"):
+        p.unlink()
+    fourth = run_benchmark(uav123(root), TrackerSpec("opencv", "mosse"), out, dataset="uav123", progress=False)
+    assert len(fourth.summary.done) == 2
+    assert json.loads((out / "eval_setup.json").read_text())["tracker"]["name"] == "mosse"
 
 
 def test_the_setup_names_the_weights_by_their_bytes(tmp_path):

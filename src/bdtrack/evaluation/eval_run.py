@@ -3,10 +3,11 @@ sequences (or one shard of them) with :func:`~bdtrack.evaluation.runner.evaluate
 ``eval_run.json`` (``eval_run_shardIofN.json``), the record of what the call did that ``bdtrack analyze``
 reads (for BDTrack the exit policy, model config and weights fingerprint).
 
-A results folder belongs to one setup: the first run writes ``eval_setup.json`` (dataset, split, integer
-results, and the tracker: kind, name, weights file and its SHA-256, overrides, model, precision), and a later
-run into the same folder with another setup is refused, since it would skip the finished sequences and mix
-the two setups' results; ``overwrite`` reruns every sequence under the new setup instead. What does not
+A results folder belongs to one setup (:func:`run_setup`: dataset, split, integer results, and the tracker:
+kind, name, weights file and its SHA-256, overrides, model, precision), recorded in ``eval_setup.json``
+before the first result is written; a later run into a folder with results of another setup is refused,
+since it would skip the finished sequences and mix the two setups' results, and ``overwrite`` reruns every
+sequence under the new setup instead (:func:`~bdtrack.evaluation.results.check_setup`). What does not
 change the boxes beyond rounding (device, backend, threads, workers, export folder) is not part of it.
 
 Example::
@@ -88,9 +89,6 @@ class BenchmarkRun:
         return lines
 
 
-SETUP_FILE = "eval_setup.json"
-
-
 def run_setup(spec: TrackerSpec, dataset: str, split: str | None, integer: bool) -> dict:
     """What decides the boxes of a run (see the module docstring)."""
     weights_sha = None
@@ -111,41 +109,6 @@ def run_setup(spec: TrackerSpec, dataset: str, split: str | None, integer: bool)
         "trust_pickle": spec.trust_pickle,
     }
     return {"dataset": dataset, "split": split, "int_results": integer, "tracker": tracker}
-
-
-def check_setup(out: Path, setup: dict, overwrite: bool) -> None:
-    """Refuses a results folder written under another setup (unless ``overwrite``), then records ``setup``."""
-    path = out / SETUP_FILE
-    if path.is_file():
-        try:
-            old = json.loads(path.read_text())
-        except (OSError, ValueError) as err:
-            raise ValueError(f"{path} cannot be read ({err}); remove it or choose another results folder") from err
-        if old != setup and not overwrite:
-            flat_old, flat_new = _flat(old), _flat(setup)
-            changed = [
-                f"{k}: {flat_old.get(k)!r} -> {flat_new.get(k)!r}"
-                for k in sorted(set(flat_old) | set(flat_new))
-                if flat_old.get(k) != flat_new.get(k)
-            ]
-            raise ValueError(
-                f"results folder {str(out)!r} holds a run of another setup ({'; '.join(changed)}; {path}): "
-                "its finished sequences would be skipped and the results mixed. Choose another --out, or "
-                "pass --overwrite to rerun every sequence with this setup"
-            )
-        if old == setup:
-            return
-    atomic_write_text(path, json.dumps(setup, indent=2) + "\n")
-
-
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def run_benchmark(
@@ -187,7 +150,6 @@ def run_benchmark(
         sequences = shard(sequences, *shard_of)
         suffix = f"_shard{shard_of[0]}of{shard_of[1]}"
     out = Path(out)
-    check_setup(out, run_setup(spec, dataset, split, integer), overwrite)
     summary = evaluate(
         sequences,
         spec,
@@ -199,6 +161,7 @@ def run_benchmark(
         overwrite=overwrite,
         progress=progress,
         isolate=isolate,
+        setup=run_setup(spec, dataset, split, integer),
     )
     record = {
         "command": command,

@@ -12,6 +12,8 @@ In a results folder of one tracker on one dataset:
 * ``<seq>_fallback.txt``: OpenCV peers only, 1 where the tracker failed and the last good box was kept.
 * ``eval_run.json`` (``eval_run_shardIofN.json`` per shard): what ``bdtrack eval`` did; for BDTrack also
   the exit policy, the model config and a fingerprint of the weights (:func:`read_run_record`).
+* ``eval_setup.json``: what decides the boxes (dataset, split, tracker and its settings), written before the
+  first result; a run of another setup into a folder with results is refused (:func:`check_setup`).
 
 A sequence name may hold ``/`` (a folder split's ``day/s1``): its files go in that subfolder, so that
 ``day/s1`` and ``night/s1`` keep apart. A name that would leave the results folder (absolute, or with a
@@ -65,6 +67,52 @@ def check_names(names: Iterable[str], folder: Path | str) -> None:
                 "each sequence its own name (a folder split can name sequences by their path, day/s1 and night/s1)"
             )
         seen[key] = name
+
+
+SETUP_FILE = "eval_setup.json"
+
+
+def check_setup(folder: Path, setup: dict, overwrite: bool) -> None:
+    """Refuses a results folder that holds results of another setup than ``setup`` (unless ``overwrite``);
+    reads only. A folder without result files takes any setup."""
+    path = folder / SETUP_FILE
+    if overwrite or not path.is_file() or next(folder.rglob("*.txt"), None) is None:
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path} cannot be read ({err}); remove it or choose another results folder") from err
+    if old == setup:
+        return
+    flat_old, flat_new = _flat(old), _flat(setup)
+    changed = [
+        f"{k}: {flat_old.get(k)!r} -> {flat_new.get(k)!r}"
+        for k in sorted(set(flat_old) | set(flat_new))
+        if flat_old.get(k) != flat_new.get(k)
+    ]
+    raise ValueError(
+        f"results folder {str(folder)!r} holds a run of another setup ({'; '.join(changed)}; {path}): its "
+        "finished sequences would be skipped and the results mixed. Choose another --out, or pass --overwrite "
+        "to rerun every sequence with this setup"
+    )
+
+
+def write_setup(folder: Path, setup: dict) -> None:
+    """Records ``setup`` as the folder's (after :func:`check_setup`, before the first result)."""
+    path = folder / SETUP_FILE
+    text = json.dumps(setup, indent=2) + "\n"
+    if not path.is_file() or path.read_text() != text:
+        atomic_write_text(path, text)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def box_file(folder: Path, name: str) -> Path:

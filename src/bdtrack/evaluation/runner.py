@@ -395,6 +395,7 @@ def evaluate(
     overwrite: bool = False,
     progress: bool = True,
     isolate: bool = False,
+    setup: dict | None = None,
 ) -> RunSummary:
     """Runs ``spec``'s tracker over ``sequences`` and writes ``<seq>.txt``/``<seq>_time.txt`` etc. to ``out_dir``.
 
@@ -411,6 +412,9 @@ def evaluate(
         progress: Show a tqdm bar.
         isolate: With one worker, still track in a worker process, so that a native crash fails one
             sequence instead of the whole run (worker processes always isolate).
+        setup: What decides the boxes (:func:`bdtrack.evaluation.eval_run.run_setup`); given, a folder
+            with results of another setup is refused (:func:`~bdtrack.evaluation.results.check_setup`)
+            and this one is recorded before the first result.
     """
     from tqdm import tqdm
 
@@ -419,6 +423,8 @@ def evaluate(
     out_dir = Path(out_dir)
     sequences = list(sequences)
     rf.check_names((s.name for s in sequences), out_dir)  # before anything is written
+    if setup is not None:
+        rf.check_setup(out_dir, setup, overwrite)
     summary = RunSummary(spec.label, dataset, str(out_dir))
     jobs: list[Job] = []
     for seq in sequences:
@@ -437,6 +443,8 @@ def evaluate(
     # Built here also to check the spec before any worker starts or any file is written.
     tracker = build_tracker(spec) if jobs else None
     out_dir.mkdir(parents=True, exist_ok=True)
+    if setup is not None and jobs:
+        rf.write_setup(out_dir, setup)
     if jobs:
         pooled = isolate or workers > 1
         if pooled:
