@@ -62,16 +62,23 @@ def test_int8_graphs_are_quantised_with_float_gates(int8_export, fp32_export):
         assert all(produced[i].op_type != "DequantizeLinear" for i in gate.input if i in produced), gate.name
 
 
-def test_int8_tracks_like_fp32(net, fp32_export, int8_export):
+def fp32_and_int8_paths(backend, fp32_folder, int8_folder, policy="dynamic"):
+    """Each engine's own path over the test clip: the per-frame results of fp32, then of int8."""
     clip = test_clip(20)
     runs = []
-    for precision, folder in (("fp32", fp32_export.root), ("int8", int8_export.root)):
-        engine = build_export_engine(None, "onnxruntime", precision, export_dir=folder, threads=1)
-        tracker = Tracker(engine, TrackConfig(), 128, 256)
+    for precision, folder in (("fp32", fp32_folder), ("int8", int8_folder)):
+        engine = build_export_engine(None, backend, precision, policy, export_dir=folder, threads=1)
+        assert getattr(engine.runtime, "effective_precision", precision) == precision
+        tracker = Tracker(engine, TrackConfig(exit_policy=policy), 128, 256)
         tracker.initialize(clip.frame(0), clip.box(0))
         runs.append([tracker.track(clip.frame(i)) for i in range(1, len(clip))])
     ious = [box_iou(a.box, b.box) for a, b in zip(*runs, strict=True)]
-    same_exit = np.mean([a.exit_layer == b.exit_layer for a, b in zip(*runs, strict=True)])
+    same_exit = float(np.mean([a.exit_layer == b.exit_layer for a, b in zip(*runs, strict=True)]))
+    return runs, ious, same_exit
+
+
+def test_int8_tracks_like_fp32(net, fp32_export, int8_export):
+    runs, ious, same_exit = fp32_and_int8_paths("onnxruntime", fp32_export.root, int8_export.root)
     assert np.mean(ious) >= 0.95, ious
     assert same_exit >= 0.6, (same_exit, [r.exit_layer for r in runs[0]], [r.exit_layer for r in runs[1]])
 
@@ -120,31 +127,15 @@ def test_openvino_int8_quantises_the_blocks_and_keeps_stem_head_and_gates_float(
 
 
 def test_openvino_int8_tracks_like_fp32(net, fp32_export, ov_int8_full):
-    clip = test_clip(20)
-    runs = []
-    for precision, folder in (("fp32", fp32_export.root), ("int8", ov_int8_full.root)):
-        engine = build_export_engine(None, "openvino", precision, "full", export_dir=folder, threads=1)
-        assert engine.runtime.effective_precision == precision
-        tracker = Tracker(engine, TrackConfig(exit_policy="full"), 128, 256)
-        tracker.initialize(clip.frame(0), clip.box(0))
-        runs.append([tracker.track(clip.frame(i)) for i in range(1, len(clip))])
-    ious = [box_iou(a.box, b.box) for a, b in zip(*runs, strict=True)]
+    _, ious, _ = fp32_and_int8_paths("openvino", fp32_export.root, ov_int8_full.root, "full")
     assert np.mean(ious) >= 0.95, ious
 
 
 def test_openvino_int8_keeps_the_early_exit(net, fp32_export, crops, tmp_path):
     int8 = quantize_openvino(fp32_export, crops, out_dir=tmp_path / "int8")  # every graph the engine can run
     assert {"stem", "head", f"block_{net.cfg.depth - 1}"} <= set(int8.graphs)
-    clip = test_clip(20)
-    runs = []
-    for precision, folder in (("fp32", fp32_export.root), ("int8", int8.root)):
-        engine = build_export_engine(None, "openvino", precision, export_dir=folder, threads=1)
-        tracker = Tracker(engine, TrackConfig(), 128, 256)
-        tracker.initialize(clip.frame(0), clip.box(0))
-        runs.append([tracker.track(clip.frame(i)) for i in range(1, len(clip))])
+    runs, ious, same_exit = fp32_and_int8_paths("openvino", fp32_export.root, int8.root)
     assert len({r.exit_layer for r in runs[0]}) > 1  # the gates really vary the depth here
-    ious = [box_iou(a.box, b.box) for a, b in zip(*runs, strict=True)]
-    same_exit = np.mean([a.exit_layer == b.exit_layer for a, b in zip(*runs, strict=True)])
     assert np.mean(ious) >= 0.95, ious
     assert same_exit >= 0.6, (same_exit, [r.exit_layer for r in runs[0]], [r.exit_layer for r in runs[1]])
 
