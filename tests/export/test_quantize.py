@@ -131,22 +131,13 @@ def test_openvino_int8_tracks_like_fp32(net, fp32_export, ov_int8_full):
     assert np.mean(ious) >= 0.95, ious
 
 
-def test_openvino_int8_keeps_the_early_exit(net, fp32_export, crops, tmp_path):
-    int8 = quantize_openvino(fp32_export, crops, out_dir=tmp_path / "int8")  # every graph the engine can run
-    assert {"stem", "head", f"block_{net.cfg.depth - 1}"} <= set(int8.graphs)
-    runs, ious, same_exit = fp32_and_int8_paths("openvino", fp32_export.root, int8.root)
-    assert len({r.exit_layer for r in runs[0]}) > 1  # the gates really vary the depth here
-    assert np.mean(ious) >= 0.95, ious
-    assert same_exit >= 0.6, (same_exit, [r.exit_layer for r in runs[0]], [r.exit_layer for r in runs[1]])
-
-
-def test_openvino_int8_folder_grows_by_the_graphs_a_policy_adds(net, fp32_export, ov_int8_full, crops):
-    depth = f"depth_{net.cfg.depth}"
-    stamp = (ov_int8_full.root / f"{depth}.xml").stat().st_mtime_ns
-    assert quantize_openvino(fp32_export, crops, ["template", depth]) == ov_int8_full  # nothing to do
-    grown = quantize_openvino(fp32_export, crops, ["template", depth, "head"])
-    assert grown.root == ov_int8_full.root and set(grown.graphs) == {"template", depth, "head"}
-    assert (grown.root / f"{depth}.xml").stat().st_mtime_ns == stamp  # kept, not quantised again
+def test_openvino_int8_folder_grows_by_the_graphs_a_policy_adds(fp32_export, crops, tmp_path):
+    first = quantize_openvino(fp32_export, crops, ["template"], out_dir=tmp_path / "int8")
+    stamp = (first.root / "template.xml").stat().st_mtime_ns
+    assert quantize_openvino(fp32_export, crops, ["template"], out_dir=first.root) == first  # nothing to do
+    grown = quantize_openvino(fp32_export, crops, ["template", "head"], out_dir=first.root)
+    assert grown.root == first.root and set(grown.graphs) == {"template", "head"}
+    assert (grown.root / "template.xml").stat().st_mtime_ns == stamp  # kept, not made again
     with pytest.raises(ExportError, match="holds int8 graphs; precision 'fp32' was asked for"):
         build_export_engine(None, "openvino", "fp32", "full", export_dir=grown.root)
     with pytest.raises(ExportError, match="holds fp32 graphs; precision 'int8' was asked for"):
@@ -157,15 +148,30 @@ def test_openvino_int8_folder_grows_by_the_graphs_a_policy_adds(net, fp32_export
         quantize_openvino(grown, crops)
 
 
+def test_openvino_int8_keeps_the_early_exit(net, fp32_export, ov_int8_full, crops):
+    # Every graph the engine can run, added to the full policy's folder (its depth graph is not made again).
+    depth = ov_int8_full.root / f"depth_{net.cfg.depth}.xml"
+    stamp = depth.stat().st_mtime_ns
+    int8 = quantize_openvino(fp32_export, crops)
+    assert int8.root == ov_int8_full.root and depth.stat().st_mtime_ns == stamp
+    assert {"stem", "head", f"block_{net.cfg.depth - 1}"} <= set(int8.graphs)
+    runs, ious, same_exit = fp32_and_int8_paths("openvino", fp32_export.root, int8.root)
+    assert len({r.exit_layer for r in runs[0]}) > 1  # the gates really vary the depth here
+    assert np.mean(ious) >= 0.95, ious
+    assert same_exit >= 0.6, (same_exit, [r.exit_layer for r in runs[0]], [r.exit_layer for r in runs[1]])
+
+
 @pytest.mark.slow
 def test_auto_int8_quantises_on_the_synthetic_train_split(net, tmp_path):
-    tracker = Tracker.from_net(net, precision="int8", export_dir=tmp_path, threads=1)
+    full = TrackConfig(exit_policy="full")  # two graphs to quantise (template, the full depth)
+    tracker = Tracker.from_net(net, full, precision="int8", export_dir=tmp_path, threads=1)
     manifest = tracker.engine.manifest
+    assert set(manifest.graphs) == {"template", f"depth_{net.cfg.depth}"}
     assert tracker.backend.backend == "openvino"
     why = "OpenVINO and NNCF are installed: OpenVINO runs int8"
     assert tracker.backend.reason == f"{why}; exported the network to {manifest.root}"
     assert manifest.root.parent == tmp_path
     assert manifest.quantization["calibration"] == "synth train seed 0, 8 sequences x 8 frames"
     assert manifest.quantization["calibration_crops"] == 64
-    again = Tracker.from_net(net, precision="int8", export_dir=tmp_path, threads=1)
+    again = Tracker.from_net(net, full, precision="int8", export_dir=tmp_path, threads=1)
     assert again.backend.reason == f"{why}; export reused from {manifest.root}"
