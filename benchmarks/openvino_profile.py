@@ -9,7 +9,11 @@ fused MatMul-Softmax-MatMul subgraph, or its parts when fusion is off), the line
 convolutions, LayerNorm (MVN) and the rest. ``--no-snippets`` compiles with ``SNIPPETS_MODE=DISABLE``
 so that the attention core shows as separate MatMul and Softmax nodes.
 
-Usage: ``python benchmarks/openvino_profile.py [--precision bf16] [--graph full] [--requests 200]
+``--precision int8`` profiles the int8 IR of the tracker's int8 path (the blocks quantised by NNCF, the
+stem and head float: :func:`bdtrack.export.quantize.quantize_openvino`, default calibration set, made on
+first use); it has no ``full`` graph, so the default graph there is the deepest ``depth_k``.
+
+Usage: ``python benchmarks/openvino_profile.py [--precision bf16|fp32|int8] [--graph full] [--requests 200]
 [--threads 2] [--no-snippets] [--weights FILE]``.
 """
 
@@ -38,8 +42,12 @@ def group(node_type: str, layers: str) -> str:
         return "attention core: Softmax"
     if node_type == "FullyConnected":
         return "linear layers (qkv, proj, fc1+GELU, fc2)"
-    if node_type == "Convolution":
+    if node_type.startswith("FullyConnectedQuantized"):
+        return "linear layers in int8"
+    if node_type in ("Convolution", "GroupConvolution"):
         return "convolutions (patch embedding, head)"
+    if node_type == "FakeQuantize":
+        return "int8 (de)quantisation (FakeQuantize)"
     if node_type == "MVN":
         return "LayerNorm (MVN)"
     if node_type in ("Transpose", "Reshape", "Reorder", "Split", "Concat", "Slice", "Convert"):
@@ -49,8 +57,8 @@ def group(node_type: str, layers: str) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--precision", default="bf16", choices=("fp32", "bf16"))
-    ap.add_argument("--graph", default="full", help="graph of the export: full or depth_k (default: full)")
+    ap.add_argument("--precision", default="bf16", choices=("fp32", "bf16", "int8"))
+    ap.add_argument("--graph", help="graph of the export: full or depth_k (default: full; int8: the deepest depth_k)")
     ap.add_argument("--requests", type=int, default=200, help="timed requests (default: 200)")
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--threads", type=int, default=0, help="inference threads (default: all cores)")
@@ -68,7 +76,16 @@ def main() -> None:
     search = rng.integers(0, 256, (1, cfg.search_size, cfg.search_size, 3), dtype=np.uint8)
     core = ov.Core()
     conf = compile_config(args.precision, args.threads or None)
-    manifest = ensure_export(net, runtime_format="openvino")
+    if args.precision == "int8":
+        from bdtrack.export.quantize import quantize_openvino
+        from bdtrack.tracking.int8_calibration import default_calibration
+
+        args.graph = args.graph or f"depth_{cfg.depth}"
+        calibration = default_calibration(cfg.template_size, cfg.search_size)
+        manifest = quantize_openvino(ensure_export(net), calibration, ["template", args.graph])
+    else:
+        args.graph = args.graph or "full"
+        manifest = ensure_export(net, runtime_format="openvino")
     graphs = sorted(g for g in manifest.graphs if g == "full" or g.startswith("depth_"))
     if args.graph not in graphs:
         raise SystemExit(f"--graph {args.graph!r} is not one of {', '.join(graphs)}")
