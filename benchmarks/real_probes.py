@@ -35,9 +35,8 @@ from bdtrack.config import TrackConfig
 from bdtrack.data.benchmarks.realclips import load_realclips
 from bdtrack.data.crops import warp_crop
 from bdtrack.evaluation.metrics import score_sequence, summarize
-from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
 from bdtrack.tracking import Tracker
-from bdtrack.tracking.correlation import CorrelationTracker
+from bdtrack.tracking.correlation import CorrelationTracker, centre_kernel, cosine_response
 from bdtrack.tracking.engine import EngineOutput
 from bdtrack.tracking.frames import check_box, to_rgb
 
@@ -86,39 +85,24 @@ class PartsTracker(Tracker):
     kernel_offsets = False
 
     def prepare(self, stride: int = 16) -> None:
+        # The correlation baseline's stem features, kernel and response (bdtrack.tracking.correlation).
         self.stride = stride
-        self.features = EfficientNetLiteFeatures(stride=stride).eval()
-        self.features.load_lite0()
-        self.features.requires_grad_(False)
-        self.mean = torch.tensor(LITE_MEAN).view(1, 3, 1, 1)
-        self.std = torch.tensor(LITE_STD).view(1, 3, 1, 1)
-
-    def _features(self, crop: np.ndarray) -> torch.Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1)[None].float() / 255.0
-        with torch.no_grad():
-            return self.features((x - self.mean) / self.std)
+        self.correlation = CorrelationTracker(stride=stride)
 
     def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
         super().initialize(frame, box, where)
         image = to_rgb(frame, self.config.color, "init frame")
         init = check_box(box, image.shape[:2], where)
         win = self._crop_window(init, self.config.search_factor, self.search_size)
-        f = self._features(warp_crop(image, win))
-        n, cell = f.shape[-1], self.stride * win.side / self.search_size
-        kw, kh = (max(1, min(n, round(side / cell))) for side in init[2:])
-        top, left = (n - kh) // 2, (n - kw) // 2
-        kernel = f[:, :, top : top + kh, left : left + kw]
-        self.kernel = kernel / kernel.norm().clamp_min(1e-6)
-        # The target's centre from the kernel's, in cells (x, y).
-        self.kernel_offset = (n / 2.0 - (left + kw / 2.0), n / 2.0 - (top + kh / 2.0))
+        f = self.correlation.features_of(warp_crop(image, win))
+        cell = self.stride * win.side / self.search_size
+        self.kernel, (oy, ox) = centre_kernel(f, init[2] / cell, init[3] / cell)
+        self.kernel_offset = (ox, oy)  # the target's centre from the kernel's, in cells (x, y)
 
     def response(self, crop: np.ndarray) -> np.ndarray:
         """Cosine similarity of the kernel at every cell, each value at the kernel centre's cell."""
-        f = self._features(crop)
+        r = cosine_response(self.correlation.features_of(crop), self.kernel)
         kh, kw = self.kernel.shape[-2:]
-        num = F.conv2d(f, self.kernel, padding=(kh // 2, kw // 2))
-        energy = F.conv2d(f.pow(2).sum(1, keepdim=True), f.new_ones(1, 1, kh, kw), padding=(kh // 2, kw // 2))
-        r = num / energy.clamp_min(1e-12).sqrt()
         # An even kernel side puts the outputs on cell borders: the mean of two neighbours is the cell's.
         if kh % 2 == 0:
             r = 0.5 * (r[:, :, :-1] + r[:, :, 1:])

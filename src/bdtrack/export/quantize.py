@@ -191,10 +191,9 @@ def quantize_export(
     key = int8_key(_calibration_name(crops), keep_gates_float, reduce_range)
     assert manifest.root is not None
     out = Path(out_dir) if out_dir is not None else manifest.root / f"int8-{key}"
-    if (out / "manifest.json").is_file():
-        cached = read_manifest(out)
-        if (cached.quantization or {}).get("key") == key and cached.weights_sha256 == manifest.weights_sha256:
-            return cached
+    cached = _cached_int8(out, key, manifest)
+    if cached is not None:
+        return cached
     if isinstance(crops, DeferredCrops):
         crops = crops.make()
     quant = require("onnxruntime.quantization", "int8 quantisation")
@@ -228,6 +227,16 @@ def quantize_export(
     )
     int8.write(out)
     return int8
+
+
+def _cached_int8(out: Path, key: str, manifest: Manifest) -> Manifest | None:
+    """The int8 export in ``out`` when it was made with ``key`` from the same weights, else None."""
+    if not (out / "manifest.json").is_file():
+        return None
+    cached = read_manifest(out)
+    if (cached.quantization or {}).get("key") == key and cached.weights_sha256 == manifest.weights_sha256:
+        return cached
+    return None
 
 
 class _DropAdvice(logging.Filter):
@@ -305,13 +314,10 @@ def quantize_openvino(
     assert manifest.root is not None
     out = Path(out_dir) if out_dir is not None else manifest.root / f"int8-openvino-{key}"
     wanted = [n for n in (graphs or manifest.graphs) if n not in ("full", "trackervit")]
-    have: dict[str, Any] = {}
-    if (out / "manifest.json").is_file():
-        cached = read_manifest(out)
-        if (cached.quantization or {}).get("key") == key and cached.weights_sha256 == manifest.weights_sha256:
-            if all(n in cached.graphs for n in wanted):
-                return cached
-            have = dict(cached.graphs)
+    cached = _cached_int8(out, key, manifest)
+    if cached is not None and all(n in cached.graphs for n in wanted):
+        return cached
+    have: dict[str, Any] = dict(cached.graphs) if cached is not None else {}
     if isinstance(crops, DeferredCrops):
         crops = crops.make()
     missing = [n for n in wanted if n not in have]

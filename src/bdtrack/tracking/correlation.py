@@ -25,6 +25,28 @@ from bdtrack.tracking.frames import check_box, to_rgb
 from bdtrack.tracking.tracker import TrackResult
 
 
+def centre_kernel(features: torch.Tensor, w_cells: float, h_cells: float) -> tuple[torch.Tensor, tuple[float, float]]:
+    """The unit-norm kernel of the feature cells that cover a target of ``w_cells`` × ``h_cells`` cells at the
+    centre of a (1, C, n, n) map (at least one cell), and where the target's centre lies from the kernel's
+    centre, (y, x) in cells (−½ for an odd kernel side)."""
+    n = features.shape[-1]
+    kw = max(1, min(n, round(w_cells)))
+    kh = max(1, min(n, round(h_cells)))
+    top, left = (n - kh) // 2, (n - kw) // 2
+    kernel = features[:, :, top : top + kh, left : left + kw]
+    return kernel / kernel.norm().clamp_min(1e-6), (n / 2.0 - (top + kh / 2.0), n / 2.0 - (left + kw / 2.0))
+
+
+def cosine_response(features: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
+    """(1, 1, H', W'): the cosine similarity of ``kernel`` with every window of ``features`` (padding
+    ``k // 2``, so output cell (i, j) is the window from input cell (i − kh//2, j − kw//2))."""
+    kh, kw = kernel.shape[-2:]
+    num = F.conv2d(features, kernel, padding=(kh // 2, kw // 2))
+    ones = features.new_ones(1, 1, kh, kw)
+    energy = F.conv2d(features.pow(2).sum(1, keepdim=True), ones, padding=(kh // 2, kw // 2))
+    return num / energy.clamp_min(1e-12).sqrt()
+
+
 class CorrelationTracker:
     """Cross-correlation of ImageNet EfficientNet-Lite0 features (stride 8 or 16), fixed box size.
 
@@ -68,29 +90,24 @@ class CorrelationTracker:
         self._offset = (0.0, 0.0)
         self._box: np.ndarray | None = None
 
+    def features_of(self, crop: np.ndarray) -> torch.Tensor:
+        """(1, C, n, n) features of an RGB uint8 crop."""
+        x = torch.from_numpy(np.ascontiguousarray(crop)).to(self.device).permute(2, 0, 1)[None].float() / 255.0
+        with torch.no_grad():
+            return self.features((x - self._mean) / self._std)
+
     def _feature_map(self, image: np.ndarray, box: np.ndarray) -> tuple[torch.Tensor, float, float, float]:
         """Features of the crop around ``box`` and the crop's (x0, y0, image px per crop px)."""
         win = crop_window(box, self.search_factor, self.crop_size, mode="exact")
-        crop = warp_crop(image, win)
-        x = torch.from_numpy(crop).to(self.device).permute(2, 0, 1)[None].float() / 255.0
-        with torch.no_grad():
-            f = self.features((x - self._mean) / self._std)
-        return f, win.x0, win.y0, win.side / self.crop_size
+        return self.features_of(warp_crop(image, win)), win.x0, win.y0, win.side / self.crop_size
 
     def initialize(self, frame: np.ndarray, box: object) -> None:
         """Starts a track on ``frame`` (uint8) with ``box`` = (x, y, w, h)."""
         image = to_rgb(frame, self.color, "init frame")
         init = check_box(box, image.shape[:2], "init box")
         f, _, _, px = self._feature_map(image, init)
-        n = f.shape[-1]
         cells = self.stride * px  # image pixels per feature cell
-        kw = max(1, min(n, round(init[2] / cells)))
-        kh = max(1, min(n, round(init[3] / cells)))
-        top, left = (n - kh) // 2, (n - kw) // 2
-        kernel = f[:, :, top : top + kh, left : left + kw]
-        self._kernel = kernel / kernel.norm().clamp_min(1e-6)
-        # Where the target's centre lies from the kernel's centre, in cells (−½ for an odd kernel side).
-        self._offset = (n / 2.0 - (top + kh / 2.0), n / 2.0 - (left + kw / 2.0))
+        self._kernel, self._offset = centre_kernel(f, init[2] / cells, init[3] / cells)
         self._box = init.copy()
 
     def track(self, frame: np.ndarray) -> TrackResult:
@@ -100,10 +117,7 @@ class CorrelationTracker:
         image = to_rgb(frame, self.color, "frame")
         f, x0, y0, px = self._feature_map(image, self._box)
         kh, kw = self._kernel.shape[-2:]
-        # Cosine similarity: correlation over the window norms of the search features.
-        num = F.conv2d(f, self._kernel, padding=(kh // 2, kw // 2))
-        energy = F.conv2d(f.pow(2).sum(1, keepdim=True), f.new_ones(1, 1, kh, kw), padding=(kh // 2, kw // 2))
-        response = (num / energy.clamp_min(1e-12).sqrt())[0, 0]
+        response = cosine_response(f, self._kernel)[0, 0]
         rh, rw = response.shape
         windowed = response
         if self.hann:
