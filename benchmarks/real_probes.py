@@ -1,8 +1,8 @@
 """Three probes of the real-footage splits (``realclips``) that ``bdtrack eval`` does not give.
 
 ``correlation``: the training-free correlation tracker at another feature stride and crop size (what
-resolution the stem's features allow without any training); prints the mean AUC over the split's
-targets, and per target.
+resolution the stem's features allow without any training), or on the features of a DeiT-tiny distilled
+from that stem (``--deit``); prints AUC and P@20 over the split's targets, and per target.
 
 ``open-loop``: a bdtrack model's raw box on every frame with the search crop centred on the *true*
 previous box (the tracker's state reset to the truth before each frame, so errors never compound; argmax
@@ -19,6 +19,7 @@ P@20 per variant (``bdtrack`` convention). The stem features are computed a seco
 the variants' speed means nothing.
 
     python benchmarks/real_probes.py correlation --root CACHE --split real --stride 16 --crop 128
+    python benchmarks/real_probes.py correlation --root CACHE --split real --stride 16 --deit RUN/deit_tiny_lite0.pth
     python benchmarks/real_probes.py open-loop --root CACHE --split val --weights model.safetensors
     python benchmarks/real_probes.py components --root CACHE --split real --weights model.safetensors
 """
@@ -41,16 +42,21 @@ from bdtrack.tracking.engine import EngineOutput
 from bdtrack.tracking.frames import check_box, to_rgb
 
 
-def correlation(sequences, stride: int, crop: int) -> None:
-    aucs = {}
+def correlation(sequences, stride: int, crop: int, deit: str | None = None, deit_tokens: str = "head") -> None:
+    rows = []
     for seq in sequences:
-        tracker = CorrelationTracker(stride=stride, crop_size=crop)
+        tracker = CorrelationTracker(stride=stride, crop_size=crop, deit=deit, deit_tokens=deit_tokens)
         tracker.initialize(seq.frame(0), seq.boxes[0])
         boxes = [seq.boxes[0]] + [tracker.track(seq.frame(i)).box for i in range(1, len(seq))]
-        aucs[seq.name] = score_sequence(np.asarray(boxes), seq.boxes, absent=~seq.visible).auc
-    print(f"correlation stride {stride} crop {crop}: mean AUC {100 * np.mean(list(aucs.values())):.1f}")
-    for name, auc in aucs.items():
-        print(f"  {name}: {100 * auc:.1f}")
+        rows.append(score_sequence(np.asarray(boxes), seq.boxes, absent=~seq.visible, name=seq.name))
+    features = f"deit {deit} ({deit_tokens})" if deit else "lite0"
+    s = summarize(rows)
+    print(
+        f"correlation stride {stride} crop {crop} features {features}: "
+        f"AUC {100 * s.auc:.1f} P@20 {100 * s.precision_20:.1f}"
+    )
+    for row in rows:
+        print(f"  {row.name}: {100 * row.auc:.1f} / {100 * row.precision_at_20:.1f}")
 
 
 def open_loop(sequences, weights: str) -> None:
@@ -179,12 +185,14 @@ def main() -> int:
     p.add_argument("--crop", type=int, default=256)
     p.add_argument("--weights", help="bdtrack weights (open-loop)")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--deit", help="correlation: a distilled DeiT-tiny (bdtrack distill) in place of the CNN")
+    p.add_argument("--deit-tokens", choices=("head", "raw"), default="head", help="correlation: its map or tokens")
     p.add_argument("--variants", help="components: comma-separated row numbers (0-based) to run")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     sequences = load_realclips(args.root, args.split)
     if args.probe == "correlation":
-        correlation(sequences, args.stride, args.crop)
+        correlation(sequences, args.stride, args.crop, args.deit, args.deit_tokens)
     else:
         if not args.weights:
             p.error(f"{args.probe} needs --weights")

@@ -51,3 +51,24 @@ def test_a_peer_of_eval():
 def test_track_before_initialize_is_refused():
     with pytest.raises(RuntimeError, match="before initialize"):
         CorrelationTracker().track(np.zeros((64, 64, 3), np.uint8))
+
+
+def test_features_of_a_distilled_deit(tmp_path):
+    import torch
+
+    from bdtrack.models.deit_features import DeitFeatures
+
+    torch.manual_seed(0)
+    path = tmp_path / "student.pth"
+    torch.save(DeitFeatures(depth=1).timm_state_dict(), path)
+    with pytest.raises(ValueError, match="stride=8"):
+        CorrelationTracker(stride=8, deit=str(path))
+    with pytest.raises(ValueError, match="deit_tokens='cls'"):
+        CorrelationTracker(stride=16, deit=str(path), deit_tokens="cls")
+    photo = cv2.cvtColor(skimage_data.astronaut(), cv2.COLOR_RGB2BGR)
+    for tokens, channels in (("head", 112), ("raw", 192)):
+        tracker = CorrelationTracker(stride=16, deit=str(path), deit_tokens=tokens)
+        assert tracker.features_of(np.zeros((256, 256, 3), np.uint8)).shape == (1, channels, 16, 16)
+        tracker.initialize(photo, (170.0, 70.0, 70.0, 80.0))
+        # The student's features are untrained here: only the fixed box size is asserted.
+        assert tracker.track(_shifted(photo, 5, 3)).box[2:] == pytest.approx((70.0, 80.0))

@@ -28,6 +28,7 @@ _COMMAND_MODULES = [
     "bdtrack.cli.calibrate",
     "bdtrack.cli.show",
     "bdtrack.cli.train",
+    "bdtrack.cli.distill",
     "bdtrack.cli.export_weights",
     "bdtrack.cli.export",
     "bdtrack.cli.bench",

@@ -8,6 +8,9 @@ Every later frame: the same crop around the previous box, its features cross-cor
 (cosine similarity of each window with the kernel), multiplied by a Hann window over the response, and
 the argmax moves the box. The box size never changes: this baseline locates, it does not measure.
 
+With ``deit=PATH`` the features are those of a DeiT-tiny distilled from that CNN (``bdtrack distill``,
+stride 16): the same tracker measures how much of the teacher's real-image features the student holds.
+
 The frame's score is the cosine similarity at the peak, clamped to [0, 1].
 """
 
@@ -47,6 +50,15 @@ def cosine_response(features: torch.Tensor, kernel: torch.Tensor) -> torch.Tenso
     return num / energy.clamp_min(1e-12).sqrt()
 
 
+class _Projected(torch.nn.Module):
+    def __init__(self, student: torch.nn.Module, project: bool) -> None:
+        super().__init__()
+        self.student, self.project = student, project
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.student(x, project=self.project)
+
+
 class CorrelationTracker:
     """Cross-correlation of ImageNet EfficientNet-Lite0 features (stride 8 or 16), fixed box size.
 
@@ -58,6 +70,10 @@ class CorrelationTracker:
         hann: Multiply the response by a Hann window.
         color: Channel order of the frames: ``bgr`` (OpenCV) or ``rgb``.
         device: Torch device.
+        deit: A distilled DeiT-tiny file (:class:`bdtrack.models.deit_features.DeitFeatures`) whose features
+            replace the CNN's; stride 16 only.
+        deit_tokens: ``head`` (the student's map onto the teacher's 112 channels) or ``raw`` (its 192-wide
+            final tokens).
     """
 
     def __init__(
@@ -68,7 +84,13 @@ class CorrelationTracker:
         hann: bool = True,
         color: str = "bgr",
         device: str | torch.device = "cpu",
+        deit: str | None = None,
+        deit_tokens: str = "head",
     ) -> None:
+        if deit is not None and stride != 16:
+            raise ValueError(f"stride={stride}: a distilled DeiT-tiny ({deit}) gives features at stride 16 only")
+        if deit_tokens not in ("head", "raw"):
+            raise ValueError(f"deit_tokens={deit_tokens!r} is not 'head' or 'raw'")
         if stride not in (8, 16):
             raise ValueError(f"stride={stride}: the EfficientNet-Lite0 stem gives features at stride 8 or 16")
         if not search_factor > 0 or crop_size % stride:
@@ -81,11 +103,22 @@ class CorrelationTracker:
         self.hann = hann
         self.color = color
         self.device = torch.device(device)
-        self.features = EfficientNetLiteFeatures(stride=stride).eval().to(self.device)
-        self.features.load_lite0()
+        mean, std = LITE_MEAN, LITE_STD
+        if deit is None:
+            self.features: torch.nn.Module = EfficientNetLiteFeatures(stride=stride)
+            self.features.load_lite0()
+        else:
+            from bdtrack.models.deit_features import DeitFeatures
+            from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD
+
+            student = DeitFeatures.from_file(deit)
+            project = deit_tokens == "head"
+            self.features = _Projected(student, project)
+            mean, std = IMAGENET_MEAN, IMAGENET_STD
+        self.features = self.features.eval().to(self.device)
         self.features.requires_grad_(False)
-        self._mean = torch.tensor(LITE_MEAN, device=self.device).view(1, 3, 1, 1)
-        self._std = torch.tensor(LITE_STD, device=self.device).view(1, 3, 1, 1)
+        self._mean = torch.tensor(mean, device=self.device).view(1, 3, 1, 1)
+        self._std = torch.tensor(std, device=self.device).view(1, 3, 1, 1)
         self._kernel: torch.Tensor | None = None
         self._offset = (0.0, 0.0)
         self._box: np.ndarray | None = None
