@@ -51,6 +51,8 @@ def test_track_video_writes_one_box_per_frame(tmp_path, tiny_weights, capsys):
             str(tiny_weights),
             "--device",
             "cpu",
+            "--precision",
+            "fp32",  # the reference tracker below runs fp32; auto would pick bf16 on a CPU with bf16 units
             "--boxes",
             str(boxes),
             "--out",

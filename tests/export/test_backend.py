@@ -137,7 +137,7 @@ def test_track_cli_prints_the_backend_it_chose(tmp_path, cache, monkeypatch, cap
     monkeypatch.setitem(sys.modules, "openvino", None)
     assert main([*args, "--threads", "1"]) == 0
     assert "backend torch (auto: the Python package 'openvino' is not installed" in capsys.readouterr().out
-    assert main([*args, "--threads", "1", "--backend", "torch"]) == 0
+    assert main([*args, "--threads", "1", "--backend", "torch", "--precision", "fp32"]) == 0
     assert "backend torch, precision fp32\n" in capsys.readouterr().out
 
 
@@ -164,3 +164,69 @@ def test_the_environment_can_name_the_backend_of_auto(net, cache, monkeypatch):
     monkeypatch.setenv("BDTRACK_BACKEND", "tensorrt")
     with pytest.raises(ValueError, match="BDTRACK_BACKEND='tensorrt'"):
         Tracker.from_net(net, TrackConfig())
+
+
+@pytest.fixture
+def bf16_units(monkeypatch):
+    """Sets what the CPU answers to the two bf16 questions (OpenVINO's capabilities, PyTorch's oneDNN)."""
+
+    def answer(has: bool) -> None:
+        monkeypatch.setattr("bdtrack.export.openvino.cpu_bf16", lambda core=None: has)
+        monkeypatch.setattr("bdtrack.utils.env.torch_cpu_bf16", lambda: has)
+
+    return answer
+
+
+def test_precision_auto_is_bf16_on_bf16_units_else_int8_else_fp32(bf16_units, monkeypatch):
+    from bdtrack.tracking.backend import auto_precision
+
+    cpu = torch.device("cpu")
+    bf16_units(True)
+    assert [auto_precision(cpu, b)[0] for b in ("auto", "openvino", "torch", "onnxruntime")] == [
+        "bf16",
+        "bf16",
+        "bf16",
+        "int8",
+    ]
+    assert auto_precision(torch.device("cuda"), "auto") == ("fp32", "the network runs on cuda")
+    bf16_units(False)
+    assert [auto_precision(cpu, b)[0] for b in ("auto", "openvino", "torch", "onnxruntime")] == [
+        "int8",
+        "int8",
+        "fp32",
+        "int8",
+    ]
+    monkeypatch.setitem(sys.modules, "nncf", None)
+    assert auto_precision(cpu, "openvino")[0] == "fp32"
+    assert auto_precision(cpu, "auto")[0] == "int8"  # ONNX Runtime quantises
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)
+    precision, why = auto_precision(cpu, "auto")
+    assert precision == "fp32" and "neither NNCF with OpenVINO nor ONNX Runtime" in why
+
+
+def test_a_tracker_says_which_precision_auto_chose(net, bf16_units, cache):
+    bf16_units(True)
+    tracker = Tracker.from_net(net, precision="auto", backend="torch")
+    assert tracker.engine.precision == "bf16"
+    assert (
+        tracker.backend.describe_precision() == "precision bf16 (auto: this CPU has bf16 units (AMX or AVX-512-bf16))"
+    )
+    bf16_units(False)
+    tracker = Tracker.from_net(net, precision="auto", backend="torch")
+    assert tracker.engine.precision == "fp32" and tracker.backend.precision == "fp32"
+    assert "PyTorch runs no int8" in tracker.backend.describe_precision()
+    asked = Tracker.from_net(net, precision="fp32", backend="torch").backend
+    assert (asked.precision, asked.describe_precision()) == ("fp32", "precision fp32")
+    with pytest.raises(ValueError, match="precision 'int4' is not one of auto, fp32"):
+        Tracker.from_net(net, precision="int4", backend="torch")
+
+
+def test_auto_int8_without_a_runtime_that_exports_runs_pytorch_fp32(net, bf16_units, cache, monkeypatch):
+    bf16_units(False)
+    monkeypatch.setitem(sys.modules, "openvino", None)
+    monkeypatch.setitem(sys.modules, "onnxruntime.quantization", None)  # ONNX Runtime there, its quantiser not
+    tracker = Tracker.from_net(net, precision="auto")
+    assert tracker.backend.backend == "torch" and tracker.engine.precision == "fp32"
+    assert tracker.backend.describe_precision().endswith(
+        "int8 needs an export, which could not run: PyTorch runs fp32)"
+    )

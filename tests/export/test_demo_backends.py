@@ -14,7 +14,7 @@ def test_demo_runs_an_exported_backend(backend, tmp_path, capsys):
     out = tmp_path / "demo"
     args = ["demo", "--source", "synthetic", "--weights", str(weights), "--frames", "8", "--size", "160x96"]
     args += ["--out", str(out)]
-    args += ["--backend", backend, "--export-dir", str(tmp_path / "export")]
+    args += ["--backend", backend, "--precision", "fp32", "--export-dir", str(tmp_path / "export")]
     assert main(args) == 0
     printed = capsys.readouterr().out
     if backend == "auto":

@@ -66,7 +66,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     add_device_argument(p, default="cpu")
     add_threads_argument(p)
-    add_backend_arguments(p)
+    add_backend_arguments(p, precision="auto")
     p.set_defaults(func=run)
 
 
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     boxes = {tracker: np.asarray(per_seq[video_seq][0]) for tracker, per_seq in runs.items()}
     write_video(frames, boxes, gt, out / "demo.mp4", fps=25)
 
-    print(f"model: {source}; {backend.describe()}, precision {args.precision}, {threads} thread(s)")
+    print(f"model: {source}; {backend.describe()}, {backend.describe_precision()}, {threads} thread(s)")
     print("score convention: bdtrack (success AUC over 21 thresholds, precision at 20 px); FPS: track() calls")
     print(f"| {'tracker':<20} | {'AUC':>5} | {'P@20':>5} | {'FPS':>7} | {'mean blocks':>11} |")
     print(f"|{'-' * 22}|{'-' * 7}|{'-' * 7}|{'-' * 9}|{'-' * 13}|")

@@ -175,8 +175,10 @@ def add_threads_argument(p: argparse.ArgumentParser, default: str = "auto", per:
     )
 
 
-def add_backend_arguments(p: argparse.ArgumentParser) -> None:
-    """``--backend``, ``--precision`` (and ``--export-dir``), as ``Tracker.from_weights`` takes them."""
+def add_backend_arguments(p: argparse.ArgumentParser, precision: str = "fp32") -> None:
+    """``--backend``, ``--precision`` (and ``--export-dir``), as ``Tracker.from_weights`` takes them.
+    ``precision="auto"``: the command offers ``auto`` and defaults to it (track, demo); eval keeps fp32, so
+    that its scores do not depend on the CPU."""
     p.add_argument(
         "--backend",
         default="auto",
@@ -185,13 +187,21 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
         "else PyTorch (the command prints which and why); exported backends export the network on first use "
         "and cache it (default: auto)",
     )
+    auto = precision == "auto"
     p.add_argument(
         "--precision",
-        default="fp32",
-        choices=PRECISIONS,
+        default=precision,
+        choices=(("auto",) if auto else ()) + PRECISIONS,
         help="network precision: bf16 in PyTorch and OpenVINO, int8 in OpenVINO (with NNCF) or ONNX Runtime "
-        "(graphs quantised on first use, calibrated on the synthetic train split; auto picks openvino for it "
-        "when NNCF is installed, else onnxruntime) (default: fp32)",
+        "(graphs quantised on first use, calibrated on the synthetic train split; backend auto picks openvino "
+        "for it when NNCF is installed, else onnxruntime)"
+        + (
+            "; auto: bf16 where the CPU has bf16 units (AMX, AVX-512-bf16), else int8 where a quantiser is "
+            "installed, else fp32 (the command prints what it chose)"
+            if auto
+            else ""
+        )
+        + f" (default: {precision})",
     )
     add_export_dir_argument(p)
 
@@ -284,6 +294,6 @@ def check_network_options(args: argparse.Namespace) -> None:
     given = [f"--weights {args.weights}"] if args.weights else []
     given += [f"--export-dir {args.export_dir}"] if args.export_dir else []
     given += [f"--backend {args.backend}"] if args.backend != "auto" else []
-    given += [f"--precision {args.precision}"] if args.precision != "fp32" else []
+    given += [f"--precision {args.precision}"] if args.precision not in ("fp32", "auto") else []
     if given:
         raise UsageError(f"{', '.join(given)} given, but --tracker {args.tracker} has no network")

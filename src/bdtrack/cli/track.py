@@ -54,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_exit_policy_argument(p)
     add_device_argument(p)
     add_threads_argument(p)
-    add_backend_arguments(p)
+    add_backend_arguments(p, precision="auto")
     p.add_argument("--out", type=output_file, help="write an annotated video here (.mp4)")
     p.add_argument(
         "--boxes",
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         stack.callback(source.close)
         tracker = build(args, threads)
         if getattr(tracker, "backend", None) is not None:
-            print(f"{tracker.backend.describe()}, precision {args.precision}")
+            print(f"{tracker.backend.describe()}, {tracker.backend.describe_precision()}")
         stop = stack.enter_context(stop_on_signals())
         boxes = stack.enter_context(BoxWriter(args.boxes)) if args.boxes else None
         writer = stack.enter_context(VideoWriter(args.out, source.fps)) if args.out else None

@@ -9,6 +9,13 @@ carries its reason, which the library logs and the CLIs print. The export goes t
 (:func:`~bdtrack.tracking.engines_export.cache_root`), keyed by the hash of the config and weights, so
 later runs of the same network reuse it; the precision is chosen when the graphs are compiled.
 
+``precision="auto"`` (the default of ``bdtrack track`` and ``bdtrack demo``) is the fastest precision this
+CPU computes well: bf16 where it has bf16 units (AMX or AVX-512-bf16: OpenVINO bf16 runs the bundled model
+at 2.6 times its fp32 on the AMX Xeon), int8 where it has none and a quantiser is installed (OpenVINO
+with NNCF, or ONNX Runtime), fp32 otherwise and on a GPU. Both agree with fp32 to about 0.90 box IoU on
+the bench clip (docs/deployment.md); ``bdtrack eval`` keeps fp32 unless told, so that scores do not
+depend on the CPU.
+
 The environment variable ``BDTRACK_BACKEND`` (``torch``, ``onnxruntime`` or ``openvino``) makes ``auto``
 pick that backend instead, with the reason saying so: for a machine where a runtime misbehaves, and for
 the test process of the training tests (OpenVINO loaded there beside PyTorch's training ends in a
@@ -21,7 +28,7 @@ import importlib.util
 import logging
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +43,8 @@ log = logging.getLogger(__name__)
 
 # The names Tracker.from_net takes; ``auto`` first because it is the default.
 BACKENDS = ("auto", "torch", "onnxruntime", "openvino")
+# The precisions build_engine takes; ``auto`` resolves to one of the others (auto_precision).
+PRECISIONS = ("auto", "fp32", "bf16", "fp16", "int8")
 
 
 @dataclass(frozen=True)
@@ -46,17 +55,55 @@ class BackendChoice:
         backend: ``torch``, ``onnxruntime`` or ``openvino``.
         requested: What was asked for (``auto`` or one of the above).
         reason: Why ``backend`` runs it (for ``auto``), or ``"asked for"``.
+        precision: The precision the network runs in (never ``auto``).
+        precision_reason: Why, when ``auto`` was asked for; else empty.
     """
 
     backend: str
     requested: str
     reason: str
+    precision: str = "fp32"
+    precision_reason: str = ""
 
     def describe(self) -> str:
         """One line for the CLIs: ``backend openvino (auto: ...)``."""
         if self.requested == "auto":
             return f"backend {self.backend} (auto: {self.reason})"
         return f"backend {self.backend}"
+
+    def describe_precision(self) -> str:
+        """``precision bf16 (auto: ...)``, or ``precision fp32`` when it was asked for."""
+        why = f" (auto: {self.precision_reason})" if self.precision_reason else ""
+        return f"precision {self.precision}{why}"
+
+
+def auto_precision(device: torch.device, backend: str = "auto") -> tuple[str, str]:
+    """The precision ``auto`` stands for with ``backend`` on ``device``, and why."""
+    if device.type != "cpu":
+        return "fp32", f"the network runs on {device}"
+    installed = {m: importlib.util.find_spec(m) is not None for m in ("openvino", "nncf", "onnxruntime")}
+    if backend in ("auto", "openvino") and installed["openvino"]:
+        from bdtrack.export.openvino import cpu_bf16
+
+        bf16 = cpu_bf16()
+    elif backend in ("auto", "torch"):
+        from bdtrack.utils.env import torch_cpu_bf16
+
+        bf16 = torch_cpu_bf16()
+    else:
+        bf16 = False  # ONNX Runtime's CPU provider has no bf16 kernels for these graphs
+    if bf16:
+        return "bf16", "this CPU has bf16 units (AMX or AVX-512-bf16)"
+    int8 = {
+        "auto": (installed["openvino"] and installed["nncf"]) or installed["onnxruntime"],
+        "openvino": installed["openvino"] and installed["nncf"],
+        "onnxruntime": installed["onnxruntime"],
+    }.get(backend, False)
+    if int8:
+        return "int8", "this CPU has no bf16 units, and a quantiser is installed"
+    if backend == "torch":
+        return "fp32", "this CPU has no bf16 units, and PyTorch runs no int8 here"
+    return "fp32", "this CPU has no bf16 units, and neither NNCF with OpenVINO nor ONNX Runtime is installed"
 
 
 def _torch_only(device: torch.device, precision: str, exit_policy: ExitPolicy) -> str | None:
@@ -79,7 +126,7 @@ def build_engine(
     export_dir: str | Path | None = None,
     threads: int | None = None,
 ) -> tuple[Engine, BackendChoice]:
-    """The engine that runs ``net`` in ``backend``, and what was chosen and why.
+    """The engine that runs ``net`` in ``backend`` at ``precision``, and what was chosen and why.
 
     Args:
         net: The network.
@@ -88,15 +135,47 @@ def build_engine(
             runs in the exported backends only: ``auto`` picks OpenVINO when NNCF (its quantiser) is
             installed too, else ONNX Runtime.
         device: Where PyTorch runs the network; the exported backends need the CPU.
-        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch) or ``int8`` (OpenVINO, ONNX Runtime).
+        precision: ``fp32``, ``bf16``, ``fp16`` (PyTorch), ``int8`` (OpenVINO, ONNX Runtime), or ``auto``
+            (:func:`auto_precision`; if the export it needs fails, PyTorch runs fp32).
         exit_policy: The exit policy (:class:`~bdtrack.config.ExitPolicy`, or its text).
         export_dir: Export folder of an exported backend (None: the cache).
         threads: Inference threads of an exported backend (None: its default).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision {precision!r} is not one of {', '.join(PRECISIONS)}")
     exit_policy = parse_exit_policy(exit_policy)
     device = torch.device(device)
+    why = ""
+    if precision == "auto":
+        forced = os.environ.get("BDTRACK_BACKEND", "") if backend == "auto" else ""
+        precision, why = auto_precision(device, forced if forced in BACKENDS[1:] else backend)
+    engine, choice = _build(net, backend, device, precision, exit_policy, export_dir, threads, fallback=bool(why))
+    ran = engine_precision(engine)
+    if ran != precision:
+        why = f"{why}; {precision} needs an export, which could not run: PyTorch runs {ran}"
+    return engine, replace(choice, precision=ran, precision_reason=why)
+
+
+def engine_precision(engine: Engine) -> str:
+    """The precision an engine runs in (PyTorch's engine, or an exported engine's runtime, holds it)."""
+    holder = engine.runtime if hasattr(engine, "runtime") else engine
+    return str(holder.precision)
+
+
+def _build(
+    net: Any,
+    backend: str,
+    device: torch.device,
+    precision: str,
+    exit_policy: ExitPolicy,
+    export_dir: str | Path | None,
+    threads: int | None,
+    fallback: bool,
+) -> tuple[Engine, BackendChoice]:
+    """build_engine's choice of backend; ``fallback``: PyTorch runs fp32 where the chosen precision is
+    int8 and no export could run it (``precision="auto"``)."""
     if backend == "torch":
         return TorchEngine(net, device, exit_policy, precision), BackendChoice("torch", "torch", "asked for")
     if backend != "auto":
@@ -125,6 +204,8 @@ def build_engine(
             return engine, choice
     choice = BackendChoice("torch", "auto", reason)
     log.info("%s", choice.describe())
+    if fallback and precision == "int8":
+        precision = "fp32"
     return TorchEngine(net, device, exit_policy, precision), choice
 
 

@@ -39,6 +39,7 @@ class OnnxRuntimeGraphs:
 
     def __init__(self, manifest: Manifest, precision: str = "fp32", threads: int | None = None) -> None:
         self.check(precision)
+        self.precision = precision
         self._ort = require("onnxruntime", _WHAT)
         if manifest.runtime_format != "onnx":
             raise ExportError(
