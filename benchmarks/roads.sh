@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The real-video issue's two roads to real-image features, and the from-scratch DeiT, trained on one budget:
 # the same data (stage 5's mixture of the hybrid chain: 240 synthetic sequences and the still pairs), the same
-# 128/256 crops, the same 3,200 pairs (2 epochs of 1,600), the same seed, one thread each.
+# 128/256 crops, the same 6,400 pairs (4 epochs of 1,600; the learning rate ×0.1 for the last), the same
+# seed, one thread each.
 #   hybrid:         the EfficientNet-Lite0 stem (ImageNet, frozen) under DeiT-tiny-width blocks from scratch
 #   deit_distilled: DeiT-tiny from the distilled student (bdtrack distill: road 2), backbone at 0.1 × lr
 #   deit_scratch:   DeiT-tiny from random weights (what the first bundled model was)
@@ -16,7 +17,7 @@ bd=${BDTRACK:-bdtrack}
 export OMP_NUM_THREADS=1
 data="data.datasets=[{name: uav123, root: $work/synth_train_1000}, {name: uav123, root: $work/synth_train_1001}, {name: uav123, root: $work/synth_train_real1010, weight: 2.0}, {name: coco, root: $work/stills_real, split: train2017, weight: 3.0}]"
 common=(model.template_size=128 model.search_size=256 data.template_size=128 data.search_size=256 "$data"
-  data.border_prob=0.5 train.epochs=2 train.lr=4e-4 train.lr_drop_epoch=2 train.keep_every_epochs=1
+  data.border_prob=0.5 train.epochs=4 train.lr=4e-4 train.lr_drop_epoch=3 train.keep_every_epochs=1
   train.checkpoint_every_steps=10 train.progress=false)
 deit=(model.backbone=deit_tiny model.stem=patch)
 for road in "$@"; do

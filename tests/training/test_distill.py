@@ -123,3 +123,16 @@ def test_a_file_that_is_not_a_student_is_refused(tmp_path):
     torch.save({"blocks.0.norm1.weight": torch.ones(192)}, path)
     with pytest.raises(PretrainedError, match="not a distilled DeiT-tiny"):
         DeitFeatures.from_file(path)
+
+
+def test_the_command_stops_resumes_and_names_a_missing_folder(photos, tmp_path, capsys):
+    from bdtrack.cli.main import main
+
+    args = ["distill", "--photos", str(photos / "photos"), "--out", str(tmp_path), "--steps", "2", "--batch", "2"]
+    assert main([*args, "--max-steps", "1", "--threads", "1"]) == 0
+    assert "stopped at step 1 of 2 (rerun to resume); 3 photos, 0 cut-outs" in capsys.readouterr().out
+    assert main([*args, "--threads", "1"]) == 0
+    assert f"{tmp_path / WEIGHTS_NAME}: done" in capsys.readouterr().out
+    missing = tmp_path / "nowhere"
+    assert main(["distill", "--photos", str(missing), "--out", str(tmp_path / "x")]) == 1
+    assert f"photo folder {str(missing)!r} does not exist" in capsys.readouterr().err
