@@ -83,6 +83,13 @@ def test_resuming_with_another_setup_is_refused(photos, tmp_path):
     assert (tmp_path / CHECKPOINT_NAME).read_bytes() == before
 
 
+def test_a_checkpoint_that_cannot_be_read_is_named_and_kept(photos, tmp_path):
+    (tmp_path / CHECKPOINT_NAME).write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match=f"{CHECKPOINT_NAME} is not a distillation checkpoint"):
+        distill(_cfg(photos), tmp_path)
+    assert (tmp_path / CHECKPOINT_NAME).read_bytes() == b"not a checkpoint"
+
+
 def test_crops_are_drawn_from_seed_and_step(photos):
     from bdtrack.training.distill import load_cutouts, load_photos
 

@@ -246,8 +246,14 @@ def distill(cfg: DistillConfig, out: Path, max_steps: int | None = None) -> dict
     stats: dict[str, torch.Tensor] | None = None
     history: list[dict] = []
     if ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        saved = state["config"]
+        try:
+            state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+            saved = state["config"]
+        except Exception as err:  # torch raises several types for a file that is not a checkpoint
+            raise ValueError(
+                f"{ckpt_path} is not a distillation checkpoint ({type(err).__name__}: {err}); "
+                "move it away to start afresh"
+            ) from None
         mine = json.loads(json.dumps(asdict(cfg)))
         differs = {
             k: (saved.get(k), v)
