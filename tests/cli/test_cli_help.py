@@ -79,7 +79,13 @@ def test_shared_flags_mean_the_same_in_every_command(flag):
         elif flag == "--backend":
             assert tuple(action.choices) == options.BACKENDS and action.default == "auto", path
         elif flag == "--precision":
-            assert tuple(action.choices) == options.PRECISIONS and action.default == "fp32", path
+            # track and demo run the fastest precision of the CPU by default; eval keeps fp32, so that its
+            # scores do not depend on the CPU they came from.
+            if path in ("bdtrack track", "bdtrack demo"):
+                assert tuple(action.choices) == ("auto", *options.PRECISIONS) and action.default == "auto", path
+                assert "auto: bf16 where the CPU has bf16 units" in action.help, path
+            else:
+                assert tuple(action.choices) == options.PRECISIONS and action.default == "fp32", path
         elif flag == "--export-dir":
             assert action.help == "where an exported backend keeps its files (default: the cache)", path
         elif flag == "--model":

@@ -314,7 +314,7 @@ def test_backend_and_precision_pass_through_to_from_weights():
     assert str(tracker.config.exit_policy) == "full" and tracker.config.search_factor == 4.5
     with pytest.raises(ValueError, match="backend 'tensorrt' is not one of auto, torch, onnxruntime, openvino"):
         build_tracker(TrackerSpec(backend="tensorrt"))
-    with pytest.raises(ValueError, match="precision 'int4' is not one of fp32, bf16, fp16"):
+    with pytest.raises(ValueError, match="precision 'int4' is not one of auto, fp32, bf16, fp16, int8"):
         build_tracker(TrackerSpec(backend="torch", device="cpu", precision="int4"))
     with pytest.raises(UsageError, match="--weights w given, but --tracker opencv:kcf has no network"):
         tracker_spec(parser.parse_args(["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--weights", "w"]), 1)
