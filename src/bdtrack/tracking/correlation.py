@@ -51,6 +51,8 @@ def cosine_response(features: torch.Tensor, kernel: torch.Tensor) -> torch.Tenso
 
 
 class _Projected(torch.nn.Module):
+    """A distilled student as a feature map: its head's teacher-space channels, or its raw tokens."""
+
     def __init__(self, student: torch.nn.Module, project: bool) -> None:
         super().__init__()
         self.student, self.project = student, project
