@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,7 +34,8 @@ from bdtrack.data.sequence import read_frame
 from bdtrack.data.stills import list_photos
 from bdtrack.models.deit_features import DeitFeatures
 from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
-from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from bdtrack.models.preprocess import ImageNormalize
+from bdtrack.utils.io import atomic_write, atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -206,12 +206,6 @@ class Teacher(torch.nn.Module):
         return self.cnn((x - self.mean) / self.std)
 
 
-def _imagenet(x: torch.Tensor) -> torch.Tensor:
-    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
-    return (x - mean) / std
-
-
 def _lr_at(cfg: DistillConfig, step: int) -> float:
     if step < cfg.warmup:
         return cfg.lr * (step + 1) / cfg.warmup
@@ -220,9 +214,7 @@ def _lr_at(cfg: DistillConfig, step: int) -> float:
 
 
 def _save_atomic(obj: object, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    atomic_write(path, lambda f: torch.save(obj, f))
 
 
 def distill(cfg: DistillConfig, out: Path, max_steps: int | None = None) -> dict:
@@ -240,6 +232,7 @@ def distill(cfg: DistillConfig, out: Path, max_steps: int | None = None) -> dict
     torch.manual_seed(cfg.seed)
     student = DeitFeatures(depth=cfg.depth)
     teacher = Teacher()
+    normalize = ImageNormalize()  # the student sees crops as the tracker feeds them
     opt = torch.optim.AdamW(student.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     ckpt_path = out / CHECKPOINT_NAME
     step = 0
@@ -299,7 +292,7 @@ def distill(cfg: DistillConfig, out: Path, max_steps: int | None = None) -> dict
         for group in opt.param_groups:
             group["lr"] = _lr_at(cfg, step)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-            pred = student(_imagenet(x))
+            pred = student(normalize(x))
         loss = (pred.float() - target).pow(2).mean()
         if not torch.isfinite(loss):
             raise RuntimeError(f"distillation loss is {loss.item()} at step {step}: lower lr={cfg.lr}")
@@ -331,5 +324,5 @@ def distill(cfg: DistillConfig, out: Path, max_steps: int | None = None) -> dict
         "config": json.loads(json.dumps(asdict(cfg))),
         "history": history,
     }
-    (out / "distill.json").write_text(json.dumps(summary, indent=1))
+    atomic_write_text(out / "distill.json", json.dumps(summary, indent=1))
     return summary
