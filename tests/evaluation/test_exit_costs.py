@@ -130,6 +130,17 @@ def test_stage_macs_add_up_to_the_profile_at_every_fixed_depth():
         assert frame_macs(cfg, k, 1, max(k - cfg.n_enf, 0)) == macs_at_depth(net, k)[0], k
 
 
+def test_stage_macs_of_candidate_elimination_add_up_to_the_profile():
+    cfg = tiny_model_config(ce_blocks=(2, 4), ce_keep_ratio=0.5)  # 16 search tokens → 8 → 4
+    net = build_model(cfg).eval()
+    stages = stage_macs(cfg)
+    assert stages.blocks[0] == stages.block and stages.blocks[2] < stages.blocks[1] < stages.block
+    for k in range(1, cfg.depth + 1):
+        assert frame_macs(cfg, k, 1, max(k - cfg.n_enf, 0)) == macs_at_depth(net, k)[0], k
+    got = mean_frame_macs(cfg, "dynamic", {3: 1, 6: 1})
+    assert got == pytest.approx((frame_macs(cfg, 3, 1, 2) + frame_macs(cfg, 6, 1, 4)) / 2)
+
+
 def test_frame_macs_of_a_patience_forward_count_every_head_call():
     from torch.nn.attention import SDPBackend, sdpa_kernel
     from torch.utils.flop_counter import FlopCounterMode

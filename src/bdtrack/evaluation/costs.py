@@ -4,6 +4,9 @@ A frame that ran L blocks, called the head H times and read G exit gates costs
 
     MACs = embed + L·block + H·head + G·gate
 
+(under candidate elimination the L blocks are summed one by one: each costs less than the one before
+the tokens were dropped)
+
 with each stage counted once at batch 1 by ``torch.utils.flop_counter`` on the math attention path, the
 ``macs`` convention of ``bdtrack profile`` (:func:`bdtrack.models.profile.macs_at_depth`): ``fixed:k``
 gives that function's number for k blocks. The costs depend on the model config only, not on the weights.
@@ -32,19 +35,31 @@ class StageMacs:
 
     Attributes:
         embed: Patch embedding and position embeddings of template and search.
-        block: One Transformer block.
+        block: One Transformer block on every token.
         gate: One exit gate (0 for a model without DEEM).
         head: One head call: the final norm and the centre head.
+        blocks: Under candidate elimination (``model.ce_blocks``), each block's own MACs, which fall as
+            tokens are dropped; empty: every block costs ``block``.
     """
 
     embed: int
     block: int
     gate: int
     head: int
+    blocks: tuple[int, ...] = ()
+
+    def blocks_macs(self, exit_layer: float) -> float:
+        """MACs of the first ``exit_layer`` blocks (a fractional count interpolates between its neighbours)."""
+        if not self.blocks:
+            return self.block * exit_layer
+        lo = int(np.floor(exit_layer))
+        done = float(sum(self.blocks[:lo]))
+        return done + (exit_layer - lo) * self.blocks[lo] if lo < len(self.blocks) else done
 
     def frame(self, exit_layer: float, head_calls: float = 1, gates: float = 0) -> float:
-        """MACs of a frame (or, given means over frames, the mean MACs per frame: the cost is linear)."""
-        return self.embed + self.block * exit_layer + self.head * head_calls + self.gate * gates
+        """MACs of a frame (or, given means over frames, the mean MACs per frame: linear in all but the
+        blocks under candidate elimination, whose mean :func:`mean_frame_macs` takes over the histogram)."""
+        return self.embed + self.blocks_macs(exit_layer) + self.head * head_calls + self.gate * gates
 
 
 def _count(fn) -> int:
@@ -70,11 +85,19 @@ def stage_macs(cfg: ModelConfig) -> StageMacs:
     with torch.inference_mode():
         tokens = net.backbone.embed(z, x)
     gate = _count(lambda: net.exit_score(cfg.n_enf, tokens)) if net.exit_gates is not None else 0
+    blocks: list[int] = []
+    if net.eliminates:
+        t, keep = tokens, None
+        with torch.inference_mode():
+            for b in range(cfg.depth):
+                blocks.append(_count(lambda b=b, t=t, keep=keep: net.step(b, t, keep)))
+                t, keep = net.step(b, t, keep)
     return StageMacs(
         embed=_count(lambda: net.backbone.embed(z, x)),
         block=_count(lambda: net.run_block(0, tokens)),
         gate=gate,
         head=_count(lambda: net.head(tokens)),
+        blocks=tuple(blocks),
     )
 
 
@@ -101,6 +124,7 @@ def mean_frame_macs(cfg: ModelConfig, policy: str, histogram: Mapping[int, int],
     if counts.sum() <= 0:
         raise ValueError("the exit histogram holds no frames")
     weights = counts / counts.sum()
-    mean_layer = float((layers * weights).sum())
+    stages = stage_macs(cfg)
+    mean_blocks = float(sum(w * stages.blocks_macs(int(k)) for k, w in zip(layers, weights, strict=True)))
     mean_gates = float((gates_read(policy, layers, cfg) * weights).sum())
-    return frame_macs(cfg, mean_layer, mean_head_calls, mean_gates)
+    return stages.embed + mean_blocks + stages.head * mean_head_calls + stages.gate * mean_gates

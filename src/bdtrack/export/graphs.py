@@ -15,6 +15,11 @@ Graphs (names as in the manifest, see :mod:`bdtrack.export.manifest`):
 * ``depth_k`` (k = n_enf .. L): stem, blocks up to k and head in one graph, plus every exit score and
   the tokens at every depth n_enf .. k as extra outputs, so that a host can check the exit rule after
   one request and fall back to ``head`` or ``block_b`` when the depth it guessed was wrong.
+
+With candidate elimination (``model.ce_blocks``) the stem and every ``block_b`` also return ``keep`` /
+``keep_out``, the indices of the search tokens still running (int64, one width per depth), which the next
+``block_b`` takes as its ``keep`` input and ``depth_k`` returns as ``keep_j`` beside ``tokens_j``; the tokens
+keep every position, so ``head`` and the gates take the same inputs as without it.
 * ``full``: template and search crops → maps at full depth; needs no host loop.
 * ``trackervit``: the full-depth network in the interface of OpenCV's ``cv2.TrackerVit``.
 """
@@ -105,6 +110,16 @@ class _Graph(nn.Module):
         out = self.net.head(tokens)
         return tuple(out[k] for k in MAP_OUTPUTS)
 
+    def run_blocks(self, t: torch.Tensor, first: int, end: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Blocks ``first`` .. ``end - 1``; with candidate elimination also the running search tokens
+        (every index while none was dropped yet)."""
+        keep = None
+        for b in range(first, end):
+            t, keep = self.net.step(b, t, keep)
+        if keep is None and self.net.eliminates:
+            keep = torch.arange(self.cfg.num_search_tokens).unsqueeze(0)
+        return t, keep
+
 
 class TemplateGraph(_Graph):
     def forward(self, template: torch.Tensor) -> torch.Tensor:
@@ -112,25 +127,29 @@ class TemplateGraph(_Graph):
 
 
 class StemGraph(_Graph):
+    """With candidate elimination the running search tokens (``keep``) come out after the tokens."""
+
     def forward(self, template_tokens: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        t = self.search_tokens(template_tokens, search)
-        for b in range(self.cfg.n_enf):
-            t = self.net.run_block(b, t)
+        t, keep = self.run_blocks(self.search_tokens(template_tokens, search), 0, self.cfg.n_enf)
+        outs = (t, keep) if self.net.eliminates else (t,)
         if self.gated(self.cfg.n_enf):
-            return t, self.net.exit_score(self.cfg.n_enf, t)
-        return (t,)
+            return *outs, self.net.exit_score(self.cfg.n_enf, t)
+        return outs
 
 
 class BlockGraph(_Graph):
+    """One block; with candidate elimination it takes and returns the running search tokens too."""
+
     def __init__(self, net: BDTrackNet, block: int) -> None:
         super().__init__(net)
         self.block = block
 
-    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        t = self.net.run_block(self.block, tokens)
+    def forward(self, tokens: torch.Tensor, keep: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
+        t, keep = self.net.step(self.block, tokens, keep)
+        outs = (t, keep) if self.net.eliminates else (t,)
         if self.gated(self.block + 1):
-            return t, self.net.exit_score(self.block + 1, t)
-        return (t,)
+            return *outs, self.net.exit_score(self.block + 1, t)
+        return outs
 
 
 class HeadGraph(_Graph):
@@ -150,25 +169,30 @@ class DepthGraph(_Graph):
         if self.net.exit_gates is not None:
             names += [f"exit_score_{b}" for b in range(self.cfg.n_enf, self.depth + 1) if self.gated(b)]
             names += [f"tokens_{j}" for j in range(self.cfg.n_enf, self.depth + 1)]
+            if self.net.eliminates:
+                names += [f"keep_{j}" for j in range(self.cfg.n_enf, self.depth + 1)]
         return names
 
     def forward(self, template_tokens: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
         scores: list[torch.Tensor] = []
         tokens: list[torch.Tensor] = []
+        kept: list[torch.Tensor] = []
+        every = torch.arange(self.cfg.num_search_tokens).unsqueeze(0)
 
-        def record(j: int, t: torch.Tensor) -> None:
+        def record(j: int, t: torch.Tensor, keep: torch.Tensor | None) -> None:
             # t holds the tokens after j blocks; gate j reads them to decide whether block j runs.
             if self.net.exit_gates is not None and j >= self.cfg.n_enf:
                 tokens.append(t)
+                kept.append(every if keep is None else keep)
                 if self.gated(j):
                     scores.append(self.net.exit_score(j, t))
 
-        t = self.search_tokens(template_tokens, search)
-        record(0, t)
+        t, keep = self.search_tokens(template_tokens, search), None
+        record(0, t, keep)
         for b in range(self.depth):
-            t = self.net.run_block(b, t)
-            record(b + 1, t)
-        return (*self.maps(t), *scores, *tokens)
+            t, keep = self.net.step(b, t, keep)
+            record(b + 1, t, keep)
+        return (*self.maps(t), *scores, *tokens, *(kept if self.net.eliminates else ()))
 
 
 class FullGraph(_Graph):
@@ -176,9 +200,7 @@ class FullGraph(_Graph):
 
     def forward(self, template: torch.Tensor, search: torch.Tensor) -> tuple[torch.Tensor, ...]:
         z = self.embed_pixels(template) + self.net.backbone.pos_embed_z
-        t = self.search_tokens(z, search)
-        for b in range(self.cfg.depth):
-            t = self.net.run_block(b, t)
+        t, _ = self.run_blocks(self.search_tokens(z, search), 0, self.cfg.depth)
         return self.maps(t)
 
 
@@ -251,9 +273,9 @@ class TrackerVitGraph(nn.Module):
             search = F.avg_pool2d(search, self.pool_x)
         z = self._embed(template)
         x = self._embed(search)
-        t = torch.cat([z + bb.pos_embed_z, x + bb.pos_embed_x], dim=1)
+        t, keep = torch.cat([z + bb.pos_embed_z, x + bb.pos_embed_x], dim=1), None
         for b in range(self.net.cfg.depth):
-            t = self.net.run_block(b, t)
+            t, keep = self.net.step(b, t, keep)
         out = self.net.head(t)
         score, size, offset = out["score_map"], out["size_map"], out["offset_map"]
         if self.up > 1:

@@ -88,6 +88,7 @@ def graph_plan(
         z_tokens = TemplateGraph(net)(template)
         tokens = torch.randn(1, cfg.num_tokens, cfg.embed_dim)
     gate_out = ["exit_score"] if gated else []
+    keep_out = ["keep"] if net.eliminates else []
     plan = [
         ("template", TemplateGraph(net), (template,), ["template"], ["template_tokens"], None),
         (
@@ -95,13 +96,17 @@ def graph_plan(
             StemGraph(net),
             (z_tokens, search),
             ["template_tokens", "search"],
-            ["tokens", *gate_out] if cfg.n_enf in gated else ["tokens"],
+            ["tokens", *keep_out, *gate_out] if cfg.n_enf in gated else ["tokens", *keep_out],
             (0, cfg.n_enf),
         ),
     ]
     for b in range(cfg.n_enf, cfg.depth):
-        outs = ["tokens_out", "exit_score"] if b + 1 in gated else ["tokens_out"]
-        plan.append((f"block_{b}", BlockGraph(net, b), (tokens,), ["tokens"], outs, (b, b + 1)))
+        outs = ["tokens_out"] + (["keep_out"] if net.eliminates else []) + (["exit_score"] if b + 1 in gated else [])
+        if net.eliminates:  # the running search tokens of this depth: any ascending indices of its width
+            keep = torch.arange(cfg.search_tokens_after(b)).unsqueeze(0)
+            plan.append((f"block_{b}", BlockGraph(net, b), (tokens, keep), ["tokens", "keep"], outs, (b, b + 1)))
+        else:
+            plan.append((f"block_{b}", BlockGraph(net, b), (tokens,), ["tokens"], outs, (b, b + 1)))
     plan.append(("head", HeadGraph(net), (tokens,), ["tokens"], list(MAP_OUTPUTS), None))
     for k in range(cfg.n_enf, cfg.depth + 1) if gated else [cfg.depth]:
         g = DepthGraph(net, k)

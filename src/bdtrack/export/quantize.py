@@ -133,12 +133,15 @@ def graph_feeds(manifest: Manifest, crops: CalibrationCrops) -> dict[str, list[d
             feeds["stem"].append(frame)
             for k in depths:
                 feeds[f"depth_{k}"].append(frame)
-            tokens = stem.run(["tokens"], frame)[0]
-            feeds["head"].append({"tokens": tokens})
+            # Under candidate elimination the tokens travel with the indices of the running ones (keep).
+            names = ["tokens", "keep"] if "keep" in manifest.graphs["stem"].outputs else ["tokens"]
+            state = dict(zip(names, stem.run(names, frame), strict=True))
+            feeds["head"].append({"tokens": state["tokens"]})
             for b, sess in blocks.items():
-                feeds[f"block_{b}"].append({"tokens": tokens})
-                tokens = sess.run(["tokens_out"], {"tokens": tokens})[0]
-                feeds["head"].append({"tokens": tokens})
+                feeds[f"block_{b}"].append(state)
+                out = sess.run([f"{n}_out" for n in names], state)
+                state = dict(zip(names, out, strict=True))
+                feeds["head"].append({"tokens": state["tokens"]})
     return feeds
 
 

@@ -8,6 +8,11 @@ The forward runs in stages so that an exporter can run each on its own:
   block itself;
 * :meth:`BDTrackNet.head`: final norm, the search tokens as a 16×16 map, the center head.
 
+With candidate elimination (``model.ce_blocks``, OSTrack-CE) :meth:`BDTrackNet.step` runs a block instead
+of :meth:`~BDTrackNet.run_block`: it takes and returns the indices of the search tokens still running
+besides the tokens, which stay at every position (a dropped token keeps the features it had when dropped),
+so that the gates, the head and everything that reads tokens see the same shapes as without it.
+
 Exit policies: ``dynamic`` (the DEEM rule), ``full`` (never exit), ``fixed:k`` (run exactly k
 blocks), and two policies that need no gates but run the head at every depth from ``n_enf`` on to
 decide: ``patience:t`` (PABEE: exit once the argmax cell of the score map has stayed the same for t
@@ -24,6 +29,7 @@ sample, the head at each supervised depth, every gate evaluated.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -51,6 +57,8 @@ class BDTrackNet(nn.Module):
             nn.ModuleDict({str(b): ExitGate(cfg.num_tokens) for b in range(cfg.n_enf, cfg.depth)}) if cfg.deem else None
         )
         self.box_head = CenterHead(cfg.embed_dim, cfg.head_channels, cfg.feat_size)
+        # Candidate elimination's queries: the template's centre tokens (not saved with the weights).
+        self.register_buffer("ce_queries", template_centre(cfg.template_size // cfg.patch_size), persistent=False)
         # TrackConfig values that came with the weights (stored as their ``track_config`` metadata, chosen on
         # validation data by ``bdtrack calibrate --states``); bdtrack.config.track_config applies them.
         self.track_defaults: dict[str, Any] = {}
@@ -67,7 +75,50 @@ class BDTrackNet(nn.Module):
         return self.exit_gates[str(block)](tokens)
 
     def run_block(self, block: int, tokens: torch.Tensor) -> torch.Tensor:
+        """One block on every token (a model without candidate elimination; else :meth:`step`)."""
         return self.backbone.blocks[block](tokens)
+
+    @property
+    def eliminates(self) -> bool:
+        """Whether search tokens are dropped on the way (``model.ce_blocks``)."""
+        return bool(self.cfg.ce_blocks)
+
+    def step(
+        self, block: int, tokens: torch.Tensor, keep: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """One block under candidate elimination.
+
+        Args:
+            tokens: (B, K, d) at every position: the running ones and those dropped earlier, which keep
+                the features they had when dropped.
+            keep: (B, n) ascending indices of the search tokens still running; None: all of them.
+
+        Returns:
+            The tokens after the block at every position, and the running search tokens after it (None
+            while all run). Without ``model.ce_blocks`` this is ``(run_block(block, tokens), None)``.
+        """
+        blk = self.backbone.blocks[block]
+        eliminate = block + 1 in self.cfg.ce_blocks
+        if keep is None and not eliminate:
+            return blk(tokens), None
+        kz = self.cfg.num_template_tokens
+        if keep is None:
+            keep = torch.arange(self.cfg.num_search_tokens, device=tokens.device).expand(tokens.shape[0], -1)
+        running = _take(tokens, _positions(keep, kz))
+        if eliminate:
+            running, weights = blk.attend(running, self.ce_queries)
+            tokens = _put(tokens, _positions(keep, kz), running)  # what the dropped tokens keep
+            # OSTrack-CE's score: the attention of the template centre to each search token, over heads
+            # and centre tokens; the best ceil(ratio * n) stay, in their raster order.
+            score = weights[..., kz:].mean(dim=(1, 2))
+            n = math.ceil(self.cfg.ce_keep_ratio * keep.shape[1])
+            chosen = score.topk(n, dim=1).indices.sort(dim=1).values
+            running = _take(running, _positions(chosen, kz))
+            keep = keep.gather(1, chosen)
+            running = blk.feed_forward(running)
+        else:
+            running = blk(running)
+        return _put(tokens, _positions(keep, kz), running), keep
 
     def head(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
         """Final norm, search tokens → (B, d, 16, 16), center-head maps."""
@@ -120,10 +171,11 @@ class BDTrackNet(nn.Module):
         checker = _HeadChecks(kind, k, b, device) if checks else None
 
         x = self.backbone.embed(template, search)
+        keep = None  # the running search tokens under candidate elimination (None: all)
         executed = torch.zeros(b, dtype=torch.long, device=device)
         q = template.new_zeros(b)
         active = torch.ones(b, dtype=torch.bool, device=device)
-        for blk_idx, blk in enumerate(self.backbone.blocks):
+        for blk_idx in range(cfg.depth):
             active = active & (limit > blk_idx)
             gate_pos = blk_idx - cfg.n_enf
             if self.exit_gates is not None and gate_pos >= 0 and bool(active.any()):
@@ -143,10 +195,16 @@ class BDTrackNet(nn.Module):
             if not bool(active.any()):
                 break
             if bool(active.all()):
-                x = blk(x)
+                x, keep = self.step(blk_idx, x, keep)
             else:
                 rows = active.nonzero(as_tuple=True)[0]
-                x = x.index_put((rows,), blk(x[rows]))
+                x_rows, keep_rows = self.step(blk_idx, x[rows], None if keep is None else keep[rows])
+                x = x.index_put((rows,), x_rows)
+                if keep_rows is not None:
+                    # Exited rows no longer read theirs: they get any indices of the new width.
+                    if keep is None:
+                        keep = torch.arange(cfg.num_search_tokens, device=device).expand(b, -1)
+                    keep = keep[:, : keep_rows.shape[1]].index_put((rows,), keep_rows)
             executed = executed + active.long()
         out = {"tokens": x, "exit_scores": exit_scores, "exit_mask": exit_mask, "exit_layer": executed}
         if checker is not None:
@@ -184,8 +242,9 @@ class BDTrackNet(nn.Module):
         last = self.cfg.depth if last is None else last
         x = self.backbone.embed(template, search)
         tokens = [x]
-        for blk in self.backbone.blocks[:last]:
-            x = blk(x)
+        keep = None
+        for b in range(last):
+            x, keep = self.step(b, x, keep)
             tokens.append(x)
         return tokens
 
@@ -236,6 +295,27 @@ class BDTrackNet(nn.Module):
             "exit_mask": exit_mask,
             "exit_layer": exit_layer,
         }
+
+
+def template_centre(side: int) -> torch.Tensor:
+    """Indices of the centre tokens of a side×side template grid: the middle 2×2 (even side) or 1 (odd)."""
+    lo, hi = (side - 1) // 2, side // 2
+    rows = range(lo, hi + 1)
+    return torch.tensor([r * side + c for r in rows for c in rows], dtype=torch.long)
+
+
+def _positions(keep: torch.Tensor, kz: int) -> torch.Tensor:
+    """Token positions (B, kz + n) of the template and of the search tokens ``keep``."""
+    z = torch.arange(kz, device=keep.device).expand(keep.shape[0], -1)
+    return torch.cat([z, keep + kz], dim=1)
+
+
+def _take(tokens: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+    return tokens.gather(1, positions.unsqueeze(-1).expand(-1, -1, tokens.shape[-1]))
+
+
+def _put(tokens: torch.Tensor, positions: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    return tokens.scatter(1, positions.unsqueeze(-1).expand(-1, -1, tokens.shape[-1]), values)
 
 
 class _HeadChecks:

@@ -51,6 +51,11 @@ class Attention(nn.Module):
         self.proj = nn.Linear(dim, dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.attend(x)[0]
+
+    def attend(self, x: torch.Tensor, queries: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The attention output, and with ``queries`` (token indices) their attention weights (B, heads,
+        len(queries), N) over every token, as the softmax of the attention itself gives them."""
         b, n, c = x.shape
         qkv = self.qkv(x).reshape(b, n, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
         q, k, v = qkv.unbind(0)
@@ -61,7 +66,10 @@ class Attention(nn.Module):
             x = attn @ v
         else:
             x = F.scaled_dot_product_attention(q, k, v)
-        return self.proj(x.transpose(1, 2).reshape(b, n, c))
+        weights = None
+        if queries is not None:
+            weights = ((q[:, :, queries] * self.scale) @ k.transpose(-2, -1)).softmax(dim=-1)
+        return self.proj(x.transpose(1, 2).reshape(b, n, c)), weights
 
 
 class Mlp(nn.Module):
@@ -112,6 +120,16 @@ class Block(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x + self.drop_path(self.attn(self.norm1(x)))
+        return self.feed_forward(x)
+
+    def attend(self, x: torch.Tensor, queries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The first half, x + attn(norm1(x)), and the attention weights of ``queries`` (see
+        :meth:`Attention.attend`); :meth:`feed_forward` is the second half."""
+        out, weights = self.attn.attend(self.norm1(x), queries)
+        assert weights is not None
+        return x + self.drop_path(out), weights
+
+    def feed_forward(self, x: torch.Tensor) -> torch.Tensor:
         return x + self.drop_path(self.mlp(self.norm2(x)))
 
 

@@ -92,7 +92,7 @@ class OnnxRuntimeGraphs:
     def depth(self, k: int, search: np.ndarray) -> DepthResult:
         out = self._frame(f"depth_{k}", search)
         scores = {b: np.float32(out[f"exit_score_{b}"][0]) for b in self.manifest.gated_blocks if b <= k}
-        return DepthResult(_maps(out), scores, lambda j: out[f"tokens_{j}"])
+        return DepthResult(_maps(out), scores, lambda j: _state(out, f"tokens_{j}", f"keep_{j}"))
 
     def maps(self, k: int, search: np.ndarray) -> Maps:
         if self._template_tokens is None:
@@ -102,14 +102,19 @@ class OnnxRuntimeGraphs:
 
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
         out = self._frame("stem", search)
-        return out["tokens"], _score(out)
+        return _state(out, "tokens", "keep"), _score(out)
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
-        out = self._run(f"block_{b}", {"tokens": tokens})
-        return out["tokens_out"], _score(out)
+        out = self._run(f"block_{b}", tokens if isinstance(tokens, dict) else {"tokens": tokens})
+        return _state(out, "tokens_out", "keep_out"), _score(out)
 
     def head(self, tokens: Any) -> Maps:
-        return _maps(self._run("head", {"tokens": tokens}))
+        return _maps(self._run("head", {"tokens": tokens["tokens"] if isinstance(tokens, dict) else tokens}))
+
+
+def _state(out: dict[str, np.ndarray], tokens: str, keep: str) -> Any:
+    """The tokens between graphs: the array, or under candidate elimination ``{"tokens", "keep"}``."""
+    return {"tokens": out[tokens], "keep": out[keep]} if keep in out else out[tokens]
 
 
 def _maps(out: dict[str, np.ndarray]) -> Maps:

@@ -146,27 +146,34 @@ class OpenVinoGraphs:
         scores = {
             b: np.float32(req.get_tensor(f"exit_score_{b}").data[0]) for b in self.manifest.gated_blocks if b <= k
         }
-        return DepthResult(_maps(req), scores, lambda j: req.get_tensor(f"tokens_{j}"))
+        return DepthResult(_maps(req), scores, lambda j: self._state(req, f"tokens_{j}", f"keep_{j}"))
 
     def maps(self, k: int, search: np.ndarray) -> Maps:
         return _maps(self._frame_request(f"depth_{k}:maps", search))
 
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
         req = self._frame_request("stem", search)
-        return req.get_tensor("tokens"), self._score("stem", req)
+        return self._state(req, "tokens", "keep"), self._score("stem", req)
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
         req = self.request(f"block_{b}")
-        req.set_tensor("tokens", tokens)
+        for name, tensor in (tokens if isinstance(tokens, dict) else {"tokens": tokens}).items():
+            req.set_tensor(name, tensor)
         req.infer()
-        return req.get_tensor("tokens_out"), self._score(f"block_{b}", req)
+        return self._state(req, "tokens_out", "keep_out"), self._score(f"block_{b}", req)
+
+    def _state(self, req: Any, tokens: str, keep: str) -> Any:
+        """The tokens between graphs: the tensor, or under candidate elimination ``{"tokens", "keep"}``."""
+        if any(keep in port.get_names() for port in req.model_outputs):
+            return {"tokens": req.get_tensor(tokens), "keep": req.get_tensor(keep)}
+        return req.get_tensor(tokens)
 
     def _score(self, name: str, req: Any) -> np.float32 | None:
         return np.float32(req.get_tensor("exit_score").data[0]) if self._gated_out[name] else None
 
     def head(self, tokens: Any) -> Maps:
         req = self.request("head")
-        req.set_tensor("tokens", tokens)
+        req.set_tensor("tokens", tokens["tokens"] if isinstance(tokens, dict) else tokens)
         req.infer()
         return _maps(req)
 
