@@ -168,11 +168,13 @@ def test_the_environment_can_name_the_backend_of_auto(net, cache, monkeypatch):
 
 @pytest.fixture
 def bf16_units(monkeypatch):
-    """Sets what the CPU answers to the two bf16 questions (OpenVINO's capabilities, PyTorch's oneDNN)."""
+    """Sets what the CPU answers to the two bf16 questions (OpenVINO's capabilities, PyTorch's oneDNN)
+    and whether it has int8 dot products (VNNI; default yes)."""
 
-    def answer(has: bool) -> None:
+    def answer(has: bool, vnni: bool = True) -> None:
         monkeypatch.setattr("bdtrack.export.openvino.cpu_bf16", lambda core=None: has)
         monkeypatch.setattr("bdtrack.utils.env.torch_cpu_bf16", lambda: has)
+        monkeypatch.setattr("bdtrack.export.quantize.cpu_has_vnni", lambda: vnni)
 
     return answer
 
@@ -196,6 +198,12 @@ def test_precision_auto_is_bf16_on_bf16_units_else_int8_else_fp32(bf16_units, mo
         "fp32",
         "int8",
     ]
+    # Without int8 dot products (an AVX2 CPU without VNNI) int8 is no faster: fp32.
+    bf16_units(False, vnni=False)
+    for backend in ("auto", "openvino", "torch", "onnxruntime"):
+        precision, why = auto_precision(cpu, backend)
+        assert precision == "fp32" and why == "this CPU has neither bf16 units nor int8 dot products (VNNI, AMX-int8)"
+    bf16_units(False)
     monkeypatch.setitem(sys.modules, "nncf", None)
     assert auto_precision(cpu, "openvino")[0] == "fp32"
     assert auto_precision(cpu, "auto")[0] == "int8"  # ONNX Runtime quantises

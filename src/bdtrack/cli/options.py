@@ -196,8 +196,8 @@ def add_backend_arguments(p: argparse.ArgumentParser, precision: str = "fp32") -
         "(graphs quantised on first use, calibrated on the synthetic train split; backend auto picks openvino "
         "for it when NNCF is installed, else onnxruntime)"
         + (
-            "; auto: bf16 where the CPU has bf16 units (AMX, AVX-512-bf16), else int8 where a quantiser is "
-            "installed, else fp32 (the command prints what it chose)"
+            "; auto: bf16 where the CPU has bf16 units (AMX, AVX-512-bf16), else int8 where it has int8 dot "
+            "products (VNNI, AMX-int8) and a quantiser is installed, else fp32 (the command prints what it chose)"
             if auto
             else ""
         )

@@ -11,8 +11,9 @@ later runs of the same network reuse it; the precision is chosen when the graphs
 
 ``precision="auto"`` (the default of ``bdtrack track`` and ``bdtrack demo``) is the fastest precision this
 CPU computes well: bf16 where it has bf16 units (AMX or AVX-512-bf16: OpenVINO bf16 runs the bundled model
-at 2.6 times its fp32 on the AMX Xeon), int8 where it has none and a quantiser is installed (OpenVINO
-with NNCF, or ONNX Runtime), fp32 otherwise and on a GPU. Both agree with fp32 to about 0.90 box IoU on
+at 2.6 times its fp32 on the AMX Xeon), int8 where it has none but has int8 dot products (VNNI, AMX-int8)
+and a quantiser is installed (OpenVINO with NNCF, or ONNX Runtime), fp32 otherwise and on a GPU (on an AVX2
+CPU without VNNI, OpenVINO int8 measured slower than its fp32: docs/deployment.md). Both agree with fp32 to about 0.90 box IoU on
 the bench clip (docs/deployment.md); ``bdtrack eval`` keeps fp32 unless told, so that scores do not
 depend on the CPU.
 
@@ -94,13 +95,18 @@ def auto_precision(device: torch.device, backend: str = "auto") -> tuple[str, st
         bf16 = False  # ONNX Runtime's CPU provider has no bf16 kernels for these graphs
     if bf16:
         return "bf16", "this CPU has bf16 units (AMX or AVX-512-bf16)"
+    from bdtrack.export.quantize import cpu_has_vnni
+
+    if not cpu_has_vnni():
+        # Measured on a 2-core AVX2 EPYC without VNNI (docs/deployment.md): OpenVINO int8 slower than its fp32.
+        return "fp32", "this CPU has neither bf16 units nor int8 dot products (VNNI, AMX-int8)"
     int8 = {
         "auto": (installed["openvino"] and installed["nncf"]) or installed["onnxruntime"],
         "openvino": installed["openvino"] and installed["nncf"],
         "onnxruntime": installed["onnxruntime"],
     }.get(backend, False)
     if int8:
-        return "int8", "this CPU has no bf16 units, and a quantiser is installed"
+        return "int8", "this CPU has int8 dot products but no bf16 units, and a quantiser is installed"
     if backend == "torch":
         return "fp32", "this CPU has no bf16 units, and PyTorch runs no int8 here"
     return "fp32", "this CPU has no bf16 units, and neither NNCF with OpenVINO nor ONNX Runtime is installed"
