@@ -212,3 +212,20 @@ def test_rows_say_how_often_redetection_ran_and_time_one_whole_frame_search(tmp_
     table = format_table(lost)
     assert "(re-detection on 100% of frames)" in table and "torch fp32" in table.split("whole-frame search")[1]
     assert "track overrides: lost_threshold=1.0 uncertain_threshold=1.0" in table
+
+
+def test_the_int8_peak_times_an_int8_matmul():
+    import openvino as ov
+    import openvino.opset13 as ops
+
+    from bdtrack.evaluation.speed import _int8_matmul, matmul_peak
+
+    weights = ops.constant(np.random.default_rng(0).standard_normal((64, 64)).astype(np.float32))
+    compiled = ov.Core().compile_model(_int8_matmul(ov, ops, weights, 64), "CPU", {"INFERENCE_PRECISION_HINT": "f32"})
+    kinds = {
+        (op.get_rt_info()["layerType"].astype(str), op.get_rt_info()["runtimePrecision"].astype(str))
+        for op in compiled.get_runtime_model().get_ops()
+    }
+    assert ("FullyConnected", "u8") in kinds, kinds  # the CPU plugin runs it on u8 activations
+    peak = matmul_peak(1, n=128, repeats=1, bf16=(), int8=True)
+    assert set(peak) == {"torch_fp32", "openvino_fp32", "openvino_int8"} and peak["openvino_int8"] > 0

@@ -215,9 +215,16 @@ def bf16_support(mode: str = "auto") -> dict[str, bool]:
 
 
 def matmul_peak(
-    threads: int, n: int = 2048, repeats: int = 12, bf16: tuple[str, ...] = ("torch", "openvino")
+    threads: int,
+    n: int = 2048,
+    repeats: int = 12,
+    bf16: tuple[str, ...] = ("torch", "openvino"),
+    int8: bool = False,
 ) -> dict[str, float]:
-    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch and OpenVINO in fp32, and in bf16 for ``bf16``."""
+    """Best-of-``repeats`` TFLOP/s of an n×n×n matmul: PyTorch and OpenVINO in fp32, in bf16 for ``bf16``,
+    and with ``int8`` OpenVINO's int8 matmul (``openvino_int8``, tera-operations per second: both sides
+    quantised by FakeQuantize, u8 activations by s8 weights, which the CPU plugin runs as an int8
+    FullyConnected; the peak of the int8 rows' linear layers)."""
     out: dict[str, float] = {}
     prev = torch.get_num_threads()
     torch.set_num_threads(threads)
@@ -252,7 +259,24 @@ def matmul_peak(
         req = core.compile_model(model, "CPU", compile_config(prec, threads)).create_infer_request()
         req.set_input_tensor(ov.Tensor(x))
         out[name] = 2 * n**3 / _best_time(req.infer, repeats) / 1e12
+    if int8:
+        req = core.compile_model(_int8_matmul(ov, ops, b, n), "CPU", compile_config("fp32", threads))
+        req = req.create_infer_request()
+        req.set_input_tensor(ov.Tensor(np.abs(x)))
+        out["openvino_int8"] = 2 * n**3 / _best_time(req.infer, repeats) / 1e12
     return out
+
+
+def _int8_matmul(ov, ops, weights, n: int):
+    """x (n, n) → FakeQuantize (u8, [0, 4]) @ FakeQuantize (s8, [-4, 4]) of ``weights``."""
+
+    def fake_quantize(x, lo: float, hi: float, levels: int):
+        lo_c, hi_c = (ops.constant(np.array(v, dtype=np.float32)) for v in (lo, hi))
+        return ops.fake_quantize(x, lo_c, hi_c, lo_c, hi_c, levels)
+
+    a = ops.parameter([n, n], np.float32)
+    product = ops.matmul(fake_quantize(a, 0.0, 4.0, 256), fake_quantize(weights, -4.0, 4.0, 255), False, False)
+    return ov.Model([product], [a])
 
 
 def _time(fn: Callable[[], object]) -> float:
@@ -476,7 +500,8 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     bf16 = bf16_support(cfg.bf16)
     say("matmul peak")
     bf16_peaks = tuple(k for k, ok in bf16.items() if ok and k in cfg.backends and "bf16" in cfg.precisions)
-    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats, bf16_peaks)
+    int8_peak = "int8" in cfg.precisions and any(b in cfg.backends for b in ("openvino", "onnxruntime"))
+    peak = matmul_peak(threads, cfg.peak_size, cfg.peak_repeats, bf16_peaks, int8_peak)
     macs = {k: macs_at_depth(net, k)[0] for k in exit_depths(net)}
     if net.cfg.depth not in macs:
         macs[net.cfg.depth] = macs_at_depth(net, net.cfg.depth)[0]
@@ -525,6 +550,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
             row.extra["requests_per_frame"] = st["requests"] / max(st["frames"], 1)
             if policy.kind == "dynamic":
                 row.extra["speculation_hit"] = st["hits"] / max(st["frames"], 1)
+        # ONNX Runtime's rows are held to OpenVINO's peak: the fastest matmul of that precision measured here.
         peak_key = f"{'openvino' if backend != 'torch' else 'torch'}_{precision}"
         # Of one-pass frames only: a re-detection frame runs the network on many tiles.
         one_pass = [(ms, k) for ms, k, s in zip(row.net_ms, row.exit_layers, row.searched, strict=True) if not s]

@@ -11,6 +11,7 @@ MODEL_PRESETS: dict[str, ModelConfig] = {
     "bdtrack_deit_tiny": ModelConfig(),
     "bdtrack_vit_tiny": ModelConfig(name="bdtrack_vit_tiny", backbone="vit_tiny"),
     "baseline_deit_tiny": ModelConfig(name="baseline_deit_tiny", deem=False),
+    "bdtrack_deit_tiny_ce": ModelConfig(name="bdtrack_deit_tiny_ce", ce_blocks=(4, 7, 10), ce_keep_ratio=0.7),
 }
 
 
