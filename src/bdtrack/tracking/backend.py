@@ -13,9 +13,9 @@ later runs of the same network reuse it; the precision is chosen when the graphs
 CPU computes well: bf16 where it has bf16 units (AMX or AVX-512-bf16: OpenVINO bf16 runs the bundled model
 at 2.6 times its fp32 on the AMX Xeon), int8 where it has none but has int8 dot products (VNNI, AMX-int8)
 and a quantiser is installed (OpenVINO with NNCF, or ONNX Runtime), fp32 otherwise and on a GPU (on an AVX2
-CPU without VNNI, OpenVINO int8 measured slower than its fp32: docs/deployment.md). Both agree with fp32 to about 0.90 box IoU on
-the bench clip (docs/deployment.md); ``bdtrack eval`` keeps fp32 unless told, so that scores do not
-depend on the CPU.
+CPU without VNNI, OpenVINO int8 measured slower than its fp32: docs/deployment.md). Both agree with fp32
+to about 0.90 box IoU on the bench clip (docs/deployment.md); ``bdtrack eval`` keeps fp32 unless told, so
+that scores do not depend on the CPU.
 
 The environment variable ``BDTRACK_BACKEND`` (``torch``, ``onnxruntime`` or ``openvino``) makes ``auto``
 pick that backend instead, with the reason saying so: for a machine where a runtime misbehaves, and for
