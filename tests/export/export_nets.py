@@ -37,16 +37,22 @@ def track_cli_args(folder: Path, frames: int) -> list[str]:
     return ["track", str(images), "--init", f"{x},{y},{w},{h}", "--weights", str(weights), "--no-progress"]
 
 
-def varied_exit_net(seed: int = 0) -> BDTrackNet:
-    """A random 128/256 px network (6 blocks, d 32, n_enf 2) whose gates exit at different depths
-    (:func:`bdtrack.evaluation.speed.spread_exit_gates` on :func:`test_clip`). The score head's bias is raised
-    so the top score stays above OpenCV TrackerVit's 0.2 threshold."""
+def varied_exit_net(seed: int = 0, **changes: object) -> BDTrackNet:
+    """A random 128/256 px network (6 blocks, d 32, n_enf 2; config ``changes`` on top) whose gates exit at
+    different depths (:func:`bdtrack.evaluation.speed.spread_exit_gates` on :func:`test_clip`). The score
+    head's bias is raised so the top score stays above OpenCV TrackerVit's 0.2 threshold."""
     torch.manual_seed(seed)
-    net = build_model(tiny_model_config(template_size=128, search_size=256)).eval()
+    net = build_model(tiny_model_config(template_size=128, search_size=256, **changes)).eval()
     spread_exit_gates(net, test_clip())
     with torch.no_grad():
         net.box_head.conv5_ctr.bias.fill_(2.0)
     return net
+
+
+def eliminating_net() -> BDTrackNet:
+    """:func:`varied_exit_net` with candidate elimination in block 2 (inside the stem) and block 4 (a gated
+    block of its own), keep ratio 0.6: 256 → 154 → 93 search tokens."""
+    return varied_exit_net(ce_blocks=(2, 4), ce_keep_ratio=0.6)
 
 
 def shared_export(net: BDTrackNet, tmp_path_factory, runtime_format: str = "onnx"):

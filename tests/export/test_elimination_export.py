@@ -2,13 +2,10 @@
 
 import numpy as np
 import pytest
-import torch
-from tests.conftest import tiny_model_config
-from tests.export.export_nets import shared_export, test_clip
+from tests.export.export_nets import eliminating_net, shared_export, test_clip
 
 from bdtrack.config import TrackConfig
-from bdtrack.evaluation.speed import box_iou, spread_exit_gates
-from bdtrack.models import build_model
+from bdtrack.evaluation.speed import box_iou
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engine import TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
@@ -16,15 +13,7 @@ from bdtrack.tracking.engines_export import build_export_engine
 
 @pytest.fixture(scope="module")
 def net():
-    """6 blocks, gates from block 3 on; tokens dropped in block 2 (inside the stem) and block 4 (a gated
-    block graph of its own), keep ratio 0.6: 256 → 154 → 93 search tokens."""
-    torch.manual_seed(0)
-    cfg = tiny_model_config(template_size=128, search_size=256, ce_blocks=(2, 4), ce_keep_ratio=0.6)
-    net = build_model(cfg).eval()
-    spread_exit_gates(net, test_clip())
-    with torch.no_grad():
-        net.box_head.conv5_ctr.bias.fill_(2.0)
-    return net
+    return eliminating_net()
 
 
 def _run(tracker, clip):

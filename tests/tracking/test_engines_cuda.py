@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from tests.export.export_nets import test_clip, varied_exit_net
+from tests.export.export_nets import eliminating_net, test_clip, varied_exit_net
 
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import box_iou
@@ -44,6 +44,18 @@ def test_cpu_path_tracks_like_the_pytorch_tracker(net, policy, speculate):
     assert min(box_iou(a, b) for a, b in zip(boxes, ref_boxes, strict=True)) >= 0.99
     if speculate and policy == "dynamic":
         assert engine.stats["hits"] > 0 and engine.stats["early"] + engine.stats["late"] > 0
+
+
+@pytest.mark.parametrize("speculate", [True, False])
+def test_cpu_path_under_candidate_elimination_tracks_like_the_pytorch_tracker(speculate):
+    net = eliminating_net()
+    clip = test_clip(12)
+    ref_boxes, ref_layers = _run(Tracker.from_net(net, TrackConfig(), backend="torch"), clip)
+    engine = cuda_graph_engine(net, "cpu", "fp32", speculate=speculate)
+    engine.prepare()
+    boxes, layers = _run(Tracker(engine, TrackConfig(), 128, 256), clip)
+    assert len(set(ref_layers)) >= 2 and layers == ref_layers
+    assert min(box_iou(a, b) for a, b in zip(boxes, ref_boxes, strict=True)) >= 0.99
 
 
 def test_graphs_need_a_cuda_device(net):

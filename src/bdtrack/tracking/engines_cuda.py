@@ -128,6 +128,8 @@ class CudaGraphRuntime:
             # The template tokens' buffer, read by every per-frame piece; set_template overwrites it.
             self._z = self._template(self._template_in).clone()
         self._tokens_shape = (1, cfg.num_tokens, cfg.embed_dim)
+        # Under candidate elimination the tokens travel with the indices of the running search tokens.
+        self._state_parts = 2 if self.net.eliminates else 1
         self._pieces: dict[str, Piece] = {}
 
     # ------------------------------------------------------------------ pieces
@@ -146,7 +148,11 @@ class CudaGraphRuntime:
             module: nn.Module = StemGraph(net)
             inputs, n_small = [self._z, self._search], None  # (tokens, [score]): the score is small
         elif name.startswith("block_"):
-            module, inputs, n_small = BlockGraph(net, int(name.split("_")[1])), [self._tokens_buffer()], None
+            b = int(name.split("_")[1])
+            inputs = [self._tokens_buffer()]
+            if net.eliminates:
+                inputs.append(torch.arange(net.cfg.search_tokens_after(b), device=self.device).unsqueeze(0))
+            module, n_small = BlockGraph(net, b), None
         elif name == "head":
             module, inputs, n_small = HeadGraph(net), [self._tokens_buffer()], 3
         elif name.startswith("depth_"):
@@ -157,10 +163,12 @@ class CudaGraphRuntime:
             raise ValueError(f"no piece {name!r}: stem, block_b, head or depth_k")
         module = module.to(self.device).eval()
 
+        parts = self._state_parts
+
         def fn(*args: torch.Tensor, module: nn.Module = module, n_small: int | None = n_small) -> tuple:
             out = module(*args)
-            if n_small is None:  # stem and blocks: tokens first, then the gate's score if there is one
-                return (_pack(out[1:]), out[0])
+            if n_small is None:  # stem and blocks: tokens (and keep) first, then the gate's score if there is one
+                return (_pack(out[parts:]), *out[:parts])
             return (_pack(out[:n_small]), *out[n_small:])
 
         piece = Piece(fn, inputs, self.device, self.dtype, self.graphs)
@@ -199,7 +207,12 @@ class CudaGraphRuntime:
         gates = [b for b in self._gated if b <= k]
         scores = {b: np.float32(host[n + i]) for i, b in enumerate(gates)}
         n_enf = self.net.cfg.n_enf
-        return DepthResult(self._maps(host), scores, lambda j: tokens[j - n_enf])
+        if self._state_parts == 1:
+            return DepthResult(self._maps(host), scores, lambda j: tokens[j - n_enf])
+        m = k - n_enf + 1  # tokens_j for j = n_enf .. k, then keep_j
+        return DepthResult(
+            self._maps(host), scores, lambda j: {"tokens": tokens[j - n_enf], "keep": tokens[m + j - n_enf]}
+        )
 
     def maps(self, k: int, search: np.ndarray) -> Maps:
         self._set_search(search)
@@ -208,20 +221,29 @@ class CudaGraphRuntime:
 
     def stem(self, search: np.ndarray) -> tuple[Any, np.float32 | None]:
         self._set_search(search)
-        packed, tokens = self.piece("stem").run()
-        return tokens, None if packed is None else np.float32(packed.cpu().numpy()[0])
+        packed, *state = self.piece("stem").run()
+        return self._state(state), None if packed is None else np.float32(packed.cpu().numpy()[0])
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
         piece = self.piece(f"block_{b}")
-        piece.inputs[0].copy_(tokens)
-        packed, out = piece.run()
-        return out, None if packed is None else np.float32(packed.cpu().numpy()[0])
+        for buffer, value in zip(piece.inputs, _parts(tokens), strict=True):
+            buffer.copy_(value)
+        packed, *state = piece.run()
+        return self._state(state), None if packed is None else np.float32(packed.cpu().numpy()[0])
+
+    def _state(self, parts: list[torch.Tensor]) -> Any:
+        """The tokens between pieces: the tensor, or under candidate elimination ``{"tokens", "keep"}``."""
+        return parts[0] if len(parts) == 1 else {"tokens": parts[0], "keep": parts[1]}
 
     def head(self, tokens: Any) -> Maps:
         piece = self.piece("head")
-        piece.inputs[0].copy_(tokens)
+        piece.inputs[0].copy_(_parts(tokens)[0])
         packed, *_ = piece.run()
         return self._maps(packed.cpu().numpy())
+
+
+def _parts(state: Any) -> list[torch.Tensor]:
+    return [state["tokens"], state["keep"]] if isinstance(state, dict) else [state]
 
 
 def network_manifest(net: nn.Module) -> Manifest:
