@@ -91,7 +91,7 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ce_blocks", tuple(self.ce_blocks))  # a list from YAML
-        bad = [b for b in self.ce_blocks if not 1 <= b <= self.depth]
+        bad = [b for b in self.ce_blocks if isinstance(b, bool) or not isinstance(b, int) or not 1 <= b <= self.depth]
         if bad or len(set(self.ce_blocks)) != len(self.ce_blocks):
             raise ConfigError(
                 f"model.ce_blocks={list(self.ce_blocks)} must be distinct 1-based block numbers "

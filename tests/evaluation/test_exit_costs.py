@@ -137,8 +137,10 @@ def test_stage_macs_of_candidate_elimination_add_up_to_the_profile():
     assert stages.blocks[0] == stages.block and stages.blocks[2] < stages.blocks[1] < stages.block
     for k in range(1, cfg.depth + 1):
         assert frame_macs(cfg, k, 1, max(k - cfg.n_enf, 0)) == macs_at_depth(net, k)[0], k
-    got = mean_frame_macs(cfg, "dynamic", {3: 1, 6: 1})
-    assert got == pytest.approx((frame_macs(cfg, 3, 1, 2) + frame_macs(cfg, 6, 1, 4)) / 2)
+    # One frame at 3 blocks (dynamic reads 2 gates, the forward of fixed:3 scored 1), one at 6 (4 and 4);
+    # a gate is 20 MACs (4 + 16 tokens).
+    want = (macs_at_depth(net, 3)[0] + 20 + macs_at_depth(net, 6)[0]) / 2
+    assert mean_frame_macs(cfg, "dynamic", {3: 1, 6: 1}) == pytest.approx(want)
 
 
 def test_frame_macs_of_a_patience_forward_count_every_head_call():

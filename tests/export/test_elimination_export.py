@@ -1,14 +1,18 @@
 """Candidate elimination in the exported graphs: the same boxes, exits and running tokens as PyTorch."""
 
 import numpy as np
+import onnx
 import pytest
-from tests.export.export_nets import eliminating_net, shared_export, test_clip
+from tests.export.export_nets import eliminating_net, shared_export, test_clip, varied_exit_net
 
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import box_iou
+from bdtrack.export.quantize import quantize_export, quantize_openvino
 from bdtrack.tracking import Tracker
 from bdtrack.tracking.engine import TorchEngine
+from bdtrack.tracking.engines_cuda import cuda_graph_engine
 from bdtrack.tracking.engines_export import build_export_engine
+from bdtrack.tracking.int8_calibration import calibration_crops
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +71,77 @@ def test_every_exit_path_gives_pytorchs_maps(net, tmp_path_factory):
             np.testing.assert_allclose(got.size_map, want.size_map, atol=1e-4)
             np.testing.assert_allclose(got.offset_map, want.offset_map, atol=1e-4)
     assert spec.stats["hits"] > 0 and spec.stats["early"] > 0 and spec.stats["late"] > 0
+
+
+@pytest.fixture(scope="module")
+def late_net():
+    """Elimination only after the stem (block 4): the stem and the first gated depths hand on every index."""
+    return varied_exit_net(ce_blocks=(4,), ce_keep_ratio=0.6)
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino", "pieces"])
+def test_elimination_after_the_stem_tracks_like_pytorch(late_net, tmp_path_factory, backend):
+    clip = test_clip(12)
+    ref_boxes, ref_layers = _run(Tracker.from_net(late_net, TrackConfig(), backend="torch"), clip)
+    if backend == "pieces":  # the CUDA-graph engine's code, run eagerly on the CPU
+        engine = cuda_graph_engine(late_net, "cpu", "fp32")
+        tracker = Tracker(engine, TrackConfig(), 128, 256)
+    else:
+        folder = shared_export(late_net, tmp_path_factory, "openvino" if backend == "openvino" else "onnx").root
+        tracker = Tracker.from_net(late_net, TrackConfig(), backend=backend, export_dir=folder)
+    boxes, layers = _run(tracker, clip)
+    assert len(set(ref_layers)) >= 2 and layers == ref_layers
+    assert min(box_iou(a, b) for a, b in zip(boxes, ref_boxes, strict=True)) >= 0.99
+    manifest = shared_export(late_net, tmp_path_factory)
+    assert manifest.graphs["stem"].outputs["keep"].shape == (1, 256)  # nothing dropped yet
+    assert manifest.graphs["block_3"].outputs["keep_out"].shape == (1, 154)
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+def test_int8_keeps_the_elimination_scores_float_and_tracks_like_fp32(net, tmp_path_factory, backend):
+    fp32 = shared_export(net, tmp_path_factory)
+    crops = calibration_crops(
+        [("clip", [test_clip(6).frame(i) for i in range(6)], np.array([test_clip(6).box(i) for i in range(6)]))],
+        128,
+        256,
+        frames_per_sequence=4,
+        source="one moving-target clip",
+    )
+    if backend == "onnxruntime":
+        int8 = quantize_export(fp32, crops)
+        model = onnx.load(str(int8.path("depth_6")), load_external_data=False)
+        produced = {o: n for n in model.graph.node for o in n.output}
+        scores = [n for n in model.graph.node if "ce_scores" in n.name and n.op_type == "MatMul"]
+        assert len(scores) == 2  # one per elimination block
+        for node in scores:
+            assert all(produced[i].op_type != "DequantizeLinear" for i in node.input if i in produced), node.name
+    else:
+        int8 = quantize_openvino(fp32, crops, ["template", "depth_6"])
+    clip = test_clip(12)
+    runs = []
+    for precision, folder in (("fp32", fp32.root), ("int8", int8.root)):
+        engine = build_export_engine(None, backend, precision, "full", export_dir=folder, threads=1)
+        runs.append(_run(Tracker(engine, TrackConfig(exit_policy="full"), 128, 256), clip)[0])
+    assert np.mean([box_iou(a, b) for a, b in zip(*runs, strict=True)]) >= 0.9
+
+
+def test_trackervit_file_of_an_eliminating_model_runs_in_opencv_dnn(net, tmp_path_factory):
+    import cv2
+
+    from bdtrack.models.preprocess import IMAGENET_MEAN, IMAGENET_STD
+
+    rng = np.random.default_rng(4)
+    z = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
+    x = rng.integers(0, 256, (256, 256, 3), dtype=np.uint8)
+    ref = TorchEngine(net, exit_policy="full")
+    ref.set_template(z)
+    want = ref.run(x)
+    dnn = cv2.dnn.readNet(str(shared_export(net, tmp_path_factory).path("trackervit")))
+    params = cv2.dnn.Image2BlobParams()
+    params.mean = tuple(np.array(IMAGENET_MEAN) * 255.0)
+    params.scalefactor = tuple(1.0 / np.array(IMAGENET_STD) / 255.0)
+    for name, crop in (("template", z), ("search", x)):  # the RGB crops seen as BGR images, as TrackerVit does
+        dnn.setInput(cv2.dnn.blobFromImageWithParams(np.ascontiguousarray(crop[..., ::-1]), params), name)
+    score, size, _ = dnn.forward(["output1", "output2", "output3"])
+    np.testing.assert_allclose(score[0, 0], want.score_map, atol=1e-4)
+    np.testing.assert_allclose(size[0], want.size_map, atol=1e-4)

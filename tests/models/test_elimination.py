@@ -114,6 +114,10 @@ def test_deep_supervision_trains_every_block_through_the_elimination():
     net = _net(ce_blocks=(2, 4), ce_keep_ratio=0.6).train()
     z, x = _crops(2)
     out = net.forward_deep(z, x, heads=[3, 6])
+    with torch.no_grad():  # the training forward sees what inference at that depth sees
+        for k in (3, 6):
+            inference = net(z, x, policy=f"fixed:{k}")["score_map"]
+            torch.testing.assert_close(out["depth_outputs"][k]["score_map"], inference, atol=1e-5, rtol=1e-5)
     loss = sum(o["score_map"].square().mean() for o in out["depth_outputs"].values()) + out["exit_scores"].sum()
     loss.backward()
     for blk in net.backbone.blocks:

@@ -15,13 +15,13 @@ Graphs (names as in the manifest, see :mod:`bdtrack.export.manifest`):
 * ``depth_k`` (k = n_enf .. L): stem, blocks up to k and head in one graph, plus every exit score and
   the tokens at every depth n_enf .. k as extra outputs, so that a host can check the exit rule after
   one request and fall back to ``head`` or ``block_b`` when the depth it guessed was wrong.
+* ``full``: template and search crops → maps at full depth; needs no host loop.
+* ``trackervit``: the full-depth network in the interface of OpenCV's ``cv2.TrackerVit``.
 
 With candidate elimination (``model.ce_blocks``) the stem and every ``block_b`` also return ``keep`` /
 ``keep_out``, the indices of the search tokens still running (int64, one width per depth), which the next
 ``block_b`` takes as its ``keep`` input and ``depth_k`` returns as ``keep_j`` beside ``tokens_j``; the tokens
 keep every position, so ``head`` and the gates take the same inputs as without it.
-* ``full``: template and search crops → maps at full depth; needs no host loop.
-* ``trackervit``: the full-depth network in the interface of OpenCV's ``cv2.TrackerVit``.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ class _Graph(nn.Module):
         for b in range(first, end):
             t, keep = self.net.step(b, t, keep)
         if keep is None and self.net.eliminates:
-            keep = torch.arange(self.cfg.num_search_tokens).unsqueeze(0)
+            keep = torch.arange(self.cfg.num_search_tokens, device=t.device).unsqueeze(0)
         return t, keep
 
 
@@ -177,7 +177,7 @@ class DepthGraph(_Graph):
         scores: list[torch.Tensor] = []
         tokens: list[torch.Tensor] = []
         kept: list[torch.Tensor] = []
-        every = torch.arange(self.cfg.num_search_tokens).unsqueeze(0)
+        every = torch.arange(self.cfg.num_search_tokens, device=search.device).unsqueeze(0)
 
         def record(j: int, t: torch.Tensor, keep: torch.Tensor | None) -> None:
             # t holds the tokens after j blocks; gate j reads them to decide whether block j runs.

@@ -141,7 +141,8 @@ def graph_plan(
 
 _NOTES = {
     "template": "once per track: template crop -> template tokens",
-    "stem": "patch embedding and the first n_enf blocks, with the exit score of the first gate",
+    "stem": "patch embedding and the first n_enf blocks, with the exit score of the first gate "
+    "(and keep, the running search tokens, under candidate elimination)",
     "head": "final norm and the center head",
     "full": "full depth, no host loop: template and search crops -> maps",
     "trackervit": "full depth in cv2.TrackerVit's interface (OpenCV blobs, BGR)",

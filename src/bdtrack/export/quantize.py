@@ -13,7 +13,8 @@ unchanged; head float: +0.1).
 Runtime engine runs (``template``, ``stem``, ``block_b``, ``head``, ``depth_k``) in QDQ form: per-channel
 int8 weights and uint8 activations for the matrix products and convolutions (``MatMul``, ``Gemm``,
 ``Conv``) of the Transformer blocks, whose ranges come from calibration crops; everything else stays float,
-the patch embedding and the head too, for the reasons above (``FLOAT_PARTS``). The exit gates stay float
+the patch embedding and the head too, for the reasons above, and candidate elimination's scores, which
+choose the tokens dropped (``FLOAT_PARTS``). The exit gates stay float
 too (``keep_gates_float``): each is one small linear layer whose score the exit rule compares with a
 threshold, so its error would move exits for no speed. On CPUs without VNNI (AVX2 only) the weights use 7
 bits (``reduce_range``): their u8×s8 products saturate in 16 bits otherwise.
@@ -49,8 +50,9 @@ log = logging.getLogger(__name__)
 
 # The operators quantised (the matrix products and convolutions: nearly all of the time).
 QUANTIZED_OPS = ("MatMul", "Gemm", "Conv")
-# Modules left float in both runtimes: the patch embedding (the CNN stem of the hybrid models) and the head.
-FLOAT_PARTS = ("patch_embed", "box_head")
+# Modules left float in both runtimes: the patch embedding (the CNN stem of the hybrid models), the head and
+# candidate elimination's scores (bdtrack.models.vit.QueryWeights), which choose the tokens dropped.
+FLOAT_PARTS = ("patch_embed", "box_head", "ce_scores")
 
 
 @dataclass(frozen=True)

@@ -49,13 +49,15 @@ class Attention(nn.Module):
         self.quirk = quirk
         self.qkv = nn.Linear(dim, dim * 3, bias=qkv_bias)
         self.proj = nn.Linear(dim, dim)
+        self.ce_scores = QueryWeights()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.attend(x)[0]
 
     def attend(self, x: torch.Tensor, queries: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The attention output, and with ``queries`` (token indices) their attention weights (B, heads,
-        len(queries), N) over every token, as the softmax of the attention itself gives them."""
+        """The attention output, and with ``queries`` (token indices) the softmax weights (B, heads,
+        len(queries), N) of those queries over every token, computed again beside the fused attention
+        (without ``quirk``'s ``0.1·attn²`` term)."""
         b, n, c = x.shape
         qkv = self.qkv(x).reshape(b, n, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
         q, k, v = qkv.unbind(0)
@@ -66,10 +68,17 @@ class Attention(nn.Module):
             x = attn @ v
         else:
             x = F.scaled_dot_product_attention(q, k, v)
-        weights = None
-        if queries is not None:
-            weights = ((q[:, :, queries] * self.scale) @ k.transpose(-2, -1)).softmax(dim=-1)
+        weights = None if queries is None else self.ce_scores(q[:, :, queries] * self.scale, k)
         return self.proj(x.transpose(1, 2).reshape(b, n, c)), weights
+
+
+class QueryWeights(nn.Module):
+    """softmax(q·kᵀ) of a few scaled queries: candidate elimination's scores. A module of its own (no
+    weights) so that exported graphs name its nodes ``ce_scores`` and int8 quantisation leaves them float:
+    they decide which tokens are dropped, as the gates decide the exits."""
+
+    def forward(self, q: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        return (q @ k.transpose(-2, -1)).softmax(dim=-1)
 
 
 class Mlp(nn.Module):

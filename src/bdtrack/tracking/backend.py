@@ -97,9 +97,11 @@ def auto_precision(device: torch.device, backend: str = "auto") -> tuple[str, st
         return "bf16", "this CPU has bf16 units (AMX or AVX-512-bf16)"
     from bdtrack.export.quantize import cpu_has_vnni
 
-    if not cpu_has_vnni():
-        # Measured on a 2-core AVX2 EPYC without VNNI (docs/deployment.md): OpenVINO int8 slower than its fp32.
-        return "fp32", "this CPU has neither bf16 units nor int8 dot products (VNNI, AMX-int8)"
+    openvino_runs = backend == "openvino" or (backend == "auto" and installed["openvino"])
+    if not cpu_has_vnni() and openvino_runs:
+        # On a 2-core AVX2 EPYC without VNNI (docs/deployment.md) OpenVINO's int8 ran slower than its fp32;
+        # ONNX Runtime's (7-bit weights there) ran faster than its own fp32.
+        return "fp32", "this CPU has neither bf16 units nor int8 dot products (VNNI, AMX-int8): OpenVINO int8 is slower"
     int8 = {
         "auto": (installed["openvino"] and installed["nncf"]) or installed["onnxruntime"],
         "openvino": installed["openvino"] and installed["nncf"],

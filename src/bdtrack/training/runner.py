@@ -130,9 +130,14 @@ def load_pretrained(net: BDTrackNet, path: str | Path) -> None:
 
 def compile_network(net: BDTrackNet) -> None:
     """``train.compile``: compile each block and the head in place (names and state dict unchanged);
-    the data-dependent exit loop stays eager, and per-sample routing gives dynamic batch sizes."""
+    the data-dependent exit loop stays eager, and per-sample routing gives dynamic batch sizes. Under
+    candidate elimination the two halves a block runs as (``attend``, ``feed_forward``) are compiled too;
+    the token gathering between them stays eager."""
     for blk in net.backbone.blocks:
         blk.compile(dynamic=True)
+        if net.eliminates:
+            blk.attend = torch.compile(blk.attend, dynamic=True)
+            blk.feed_forward = torch.compile(blk.feed_forward, dynamic=True)
     net.box_head.compile(dynamic=True)
 
 
