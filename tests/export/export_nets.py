@@ -49,6 +49,15 @@ def varied_exit_net(seed: int = 0, **changes: object) -> BDTrackNet:
     return net
 
 
+def assert_same_output(got, want, atol: float) -> None:
+    """Two engines' outputs for one crop: the same exit depth, and maps within ``atol``."""
+    import numpy as np
+
+    assert got.exit_layer == want.exit_layer
+    for key in ("score_map", "size_map", "offset_map"):
+        np.testing.assert_allclose(getattr(got, key), getattr(want, key), atol=atol, err_msg=key)
+
+
 def eliminating_net() -> BDTrackNet:
     """:func:`varied_exit_net` with candidate elimination in block 2 (inside the stem) and block 4 (a gated
     block of its own), keep ratio 0.6: 256 → 154 → 93 search tokens."""

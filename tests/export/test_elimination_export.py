@@ -3,7 +3,7 @@
 import numpy as np
 import onnx
 import pytest
-from tests.export.export_nets import eliminating_net, shared_export, test_clip, varied_exit_net
+from tests.export.export_nets import assert_same_output, eliminating_net, shared_export, test_clip, varied_exit_net
 
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import box_iou
@@ -66,10 +66,7 @@ def test_every_exit_path_gives_pytorchs_maps(net, tmp_path_factory):
             else:
                 spec._guess = guess
                 got = spec.run(search)
-            assert got.exit_layer == want.exit_layer
-            np.testing.assert_allclose(got.score_map, want.score_map, atol=1e-4)
-            np.testing.assert_allclose(got.size_map, want.size_map, atol=1e-4)
-            np.testing.assert_allclose(got.offset_map, want.offset_map, atol=1e-4)
+            assert_same_output(got, want, atol=1e-4)
     assert spec.stats["hits"] > 0 and spec.stats["early"] > 0 and spec.stats["late"] > 0
 
 

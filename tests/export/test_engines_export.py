@@ -4,7 +4,7 @@ import sys
 
 import numpy as np
 import pytest
-from tests.export.export_nets import shared_export, test_clip, track_cli_args
+from tests.export.export_nets import assert_same_output, shared_export, test_clip, track_cli_args
 
 from bdtrack.config import TrackConfig
 from bdtrack.evaluation.speed import box_iou
@@ -88,10 +88,7 @@ def test_every_speculation_outcome_gives_the_host_loop_answer(net, export_dir, b
         for guess in range(net.cfg.n_enf, net.cfg.depth + 1):
             spec._guess = guess  # force each outcome: early, exact and late guesses
             got = spec.run(x)
-            assert got.exit_layer == want.exit_layer
-            np.testing.assert_allclose(got.score_map, want.score_map, atol=1e-5)
-            np.testing.assert_allclose(got.size_map, want.size_map, atol=1e-5)
-            np.testing.assert_allclose(got.offset_map, want.offset_map, atol=1e-5)
+            assert_same_output(got, want, atol=1e-5)
     assert spec.stats["hits"] > 0 and spec.stats["early"] > 0 and spec.stats["late"] > 0
 
 
