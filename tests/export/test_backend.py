@@ -198,19 +198,11 @@ def test_precision_auto_is_bf16_on_bf16_units_else_int8_else_fp32(bf16_units, mo
         "fp32",
         "int8",
     ]
-    # Without int8 dot products (an AVX2 CPU without VNNI) OpenVINO's int8 is no faster: fp32 where OpenVINO
-    # runs; ONNX Runtime's int8 still is.
+    # Without int8 dot products (an AVX2 CPU without VNNI) int8 is no faster than fp32: fp32 everywhere.
     bf16_units(False, vnni=False)
-    assert [auto_precision(cpu, b)[0] for b in ("auto", "openvino", "torch", "onnxruntime")] == [
-        "fp32",
-        "fp32",
-        "fp32",
-        "int8",
-    ]
-    assert auto_precision(cpu, "auto")[1].endswith("nor int8 dot products (VNNI, AMX-int8): OpenVINO int8 is slower")
-    with monkeypatch.context() as m:
-        m.setitem(sys.modules, "openvino", None)
-        assert auto_precision(cpu, "auto")[0] == "int8"  # ONNX Runtime runs it
+    for backend in ("auto", "openvino", "torch", "onnxruntime"):
+        precision, why = auto_precision(cpu, backend)
+        assert precision == "fp32" and why.endswith("nor int8 dot products (VNNI, AMX-int8): int8 is not faster")
     bf16_units(False)
     monkeypatch.setitem(sys.modules, "nncf", None)
     assert auto_precision(cpu, "openvino")[0] == "fp32"

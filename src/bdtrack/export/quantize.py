@@ -137,14 +137,19 @@ def graph_feeds(manifest: Manifest, crops: CalibrationCrops) -> dict[str, list[d
                 feeds[f"depth_{k}"].append(frame)
             # Under candidate elimination the tokens travel with the indices of the running ones (keep).
             names = ["tokens", "keep"] if "keep" in manifest.graphs["stem"].outputs else ["tokens"]
-            state = dict(zip(names, stem.run(names, frame), strict=True))
+            state = _state(names, stem.run(names, frame))
             feeds["head"].append({"tokens": state["tokens"]})
             for b, sess in blocks.items():
                 feeds[f"block_{b}"].append(state)
-                out = sess.run([f"{n}_out" for n in names], state)
-                state = dict(zip(names, out, strict=True))
+                state = _state(names, sess.run([f"{n}_out" for n in names], state))
                 feeds["head"].append({"tokens": state["tokens"]})
     return feeds
+
+
+def _state(names: list[str], arrays: list[np.ndarray]) -> dict[str, np.ndarray]:
+    """Tokens (and ``keep``) as the next graph's feeds. ONNX Runtime returns int64 as numpy's ``longlong``,
+    which OpenVINO's Python API (NNCF's calibration) refuses: made plain int64 here."""
+    return {n: a.astype(np.int64) if a.dtype.kind == "i" else a for n, a in zip(names, arrays, strict=True)}
 
 
 # ---------------------------------------------------------------------- the int8 export

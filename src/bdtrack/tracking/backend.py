@@ -97,11 +97,11 @@ def auto_precision(device: torch.device, backend: str = "auto") -> tuple[str, st
         return "bf16", "this CPU has bf16 units (AMX or AVX-512-bf16)"
     from bdtrack.export.quantize import cpu_has_vnni
 
-    openvino_runs = backend == "openvino" or (backend == "auto" and installed["openvino"])
-    if not cpu_has_vnni() and openvino_runs:
-        # On a 2-core AVX2 EPYC without VNNI (docs/deployment.md) OpenVINO's int8 ran slower than its fp32;
-        # ONNX Runtime's (7-bit weights there) ran faster than its own fp32.
-        return "fp32", "this CPU has neither bf16 units nor int8 dot products (VNNI, AMX-int8): OpenVINO int8 is slower"
+    if not cpu_has_vnni():
+        # On a 2-core AVX2 EPYC without VNNI (docs/deployment.md) OpenVINO's int8 ran the full network 1.25-1.34x
+        # slower than its fp32, and ONNX Runtime's (7-bit weights there) between 1.12x faster and 1.02x slower
+        # than its own fp32, both slower than OpenVINO fp32.
+        return "fp32", "this CPU has neither bf16 units nor int8 dot products (VNNI, AMX-int8): int8 is not faster"
     int8 = {
         "auto": (installed["openvino"] and installed["nncf"]) or installed["onnxruntime"],
         "openvino": installed["openvino"] and installed["nncf"],
