@@ -110,3 +110,28 @@ def digest(obj) -> str:
     h = hashlib.sha256()
     _feed(h, obj)
     return h.hexdigest()[:16]
+
+
+def simd_family() -> str:
+    """The vector instructions NumPy dispatches to here: ``avx512`` (AVX-512F, the Xeon the hashes were first
+    recorded on), ``avx2`` (AVX2 with FMA, the EPYC) or ``other``. Its transcendental functions (sin, cos,
+    exp) differ in the last bits between those paths, so the generator's floats, and the hashes of plans,
+    geometry and some JPEG frames, are recorded per family."""
+    from numpy._core._multiarray_umath import __cpu_features__ as features
+
+    if features.get("AVX512F") and features.get("AVX512_SKX"):
+        return "avx512"
+    if features.get("AVX2") and features.get("FMA3"):
+        return "avx2"
+    return "other"
+
+
+def recorded(tables: dict):
+    """This CPU family's table of recorded hashes; the test is skipped, saying why, where none was recorded."""
+    import pytest
+
+    family = simd_family()
+    if family not in tables:
+        pytest.skip(f"no generator hashes recorded for this CPU's NumPy SIMD paths ({family}; have {sorted(tables)})")
+    return tables[family]
+
