@@ -134,4 +134,3 @@ def recorded(tables: dict):
     if family not in tables:
         pytest.skip(f"no generator hashes recorded for this CPU's NumPy SIMD paths ({family}; have {sorted(tables)})")
     return tables[family]
-
