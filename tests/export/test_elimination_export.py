@@ -112,13 +112,16 @@ def test_int8_keeps_the_elimination_scores_float_and_tracks_like_fp32(net, tmp_p
         assert len(scores) == 2  # one per elimination block
         for node in scores:
             assert all(produced[i].op_type != "DequantizeLinear" for i in node.input if i in produced), node.name
-    else:  # every graph the dynamic policy runs: the stem and block graphs take keep as an input
-        int8 = quantize_openvino(fp32, crops)
+    else:  # the full policy's graph, and the host loop's: the stem and block graphs take keep as an input
+        blocks = [f"block_{b}" for b in range(net.cfg.n_enf, net.cfg.depth)]
+        int8 = quantize_openvino(fp32, crops, ["template", "depth_6", "stem", *blocks, "head"])
     clip = test_clip(12)
     for policy in ("full", "dynamic"):
         runs = []
         for precision, folder in (("fp32", fp32.root), ("int8", int8.root)):
-            engine = build_export_engine(None, backend, precision, policy, export_dir=folder, threads=1)
+            engine = build_export_engine(
+                None, backend, precision, policy, export_dir=folder, threads=1, speculate=False
+            )
             runs.append(_run(Tracker(engine, TrackConfig(exit_policy=policy), 128, 256), clip)[0])
         assert np.mean([box_iou(a, b) for a, b in zip(*runs, strict=True)]) >= 0.9, policy
 
