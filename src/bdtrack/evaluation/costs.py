@@ -62,13 +62,16 @@ class StageMacs:
         return self.embed + self.blocks_macs(exit_layer) + self.head * head_calls + self.gate * gates
 
 
-def _count(fn) -> int:
+def _count(fn, out: list | None = None) -> int:
+    """MACs of one call of ``fn`` (its result appended to ``out`` when given)."""
     import torch
     from torch.nn.attention import SDPBackend, sdpa_kernel
     from torch.utils.flop_counter import FlopCounterMode
 
     with torch.inference_mode(), sdpa_kernel(SDPBackend.MATH), FlopCounterMode(display=False) as counter:
-        fn()
+        result = fn()
+    if out is not None:
+        out.append(result)
     return counter.get_total_flops() // 2
 
 
@@ -87,11 +90,9 @@ def stage_macs(cfg: ModelConfig) -> StageMacs:
     gate = _count(lambda: net.exit_score(cfg.n_enf, tokens)) if net.exit_gates is not None else 0
     blocks: list[int] = []
     if net.eliminates:
-        t, keep = tokens, None
-        with torch.inference_mode():
-            for b in range(cfg.depth):
-                blocks.append(_count(lambda b=b, t=t, keep=keep: net.step(b, t, keep)))
-                t, keep = net.step(b, t, keep)
+        state: list = [(tokens, None)]
+        for b in range(cfg.depth):  # each block counted on what the one before left running
+            blocks.append(_count(lambda b=b, t_keep=state[-1]: net.step(b, *t_keep), state))
     return StageMacs(
         embed=_count(lambda: net.backbone.embed(z, x)),
         block=_count(lambda: net.run_block(0, tokens)),

@@ -117,7 +117,7 @@ class _Graph(nn.Module):
         for b in range(first, end):
             t, keep = self.net.step(b, t, keep)
         if keep is None and self.net.eliminates:
-            keep = torch.arange(self.cfg.num_search_tokens, device=t.device).unsqueeze(0)
+            keep = self.net.every_search_token(1, t.device)
         return t, keep
 
 
@@ -177,7 +177,7 @@ class DepthGraph(_Graph):
         scores: list[torch.Tensor] = []
         tokens: list[torch.Tensor] = []
         kept: list[torch.Tensor] = []
-        every = torch.arange(self.cfg.num_search_tokens, device=search.device).unsqueeze(0)
+        every = self.net.every_search_token(1, search.device)
 
         def record(j: int, t: torch.Tensor, keep: torch.Tensor | None) -> None:
             # t holds the tokens after j blocks; gate j reads them to decide whether block j runs.

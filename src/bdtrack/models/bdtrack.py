@@ -83,6 +83,10 @@ class BDTrackNet(nn.Module):
         """Whether search tokens are dropped on the way (``model.ce_blocks``)."""
         return bool(self.cfg.ce_blocks)
 
+    def every_search_token(self, batch: int, device: torch.device) -> torch.Tensor:
+        """``keep`` while nothing was dropped: (batch, num_search_tokens) indices 0 … n − 1."""
+        return torch.arange(self.cfg.num_search_tokens, device=device).expand(batch, -1)
+
     def step(
         self, block: int, tokens: torch.Tensor, keep: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -103,11 +107,12 @@ class BDTrackNet(nn.Module):
             return blk(tokens), None
         kz = self.cfg.num_template_tokens
         if keep is None:
-            keep = torch.arange(self.cfg.num_search_tokens, device=tokens.device).expand(tokens.shape[0], -1)
-        running = _take(tokens, _positions(keep, kz))
+            keep = self.every_search_token(tokens.shape[0], tokens.device)
+        positions = _positions(keep, kz)
+        running = _take(tokens, positions)
         if eliminate:
             running, weights = blk.attend(running, self.ce_queries)
-            tokens = _put(tokens, _positions(keep, kz), running)  # what the dropped tokens keep
+            tokens = _put(tokens, positions, running)  # what the dropped tokens keep
             # OSTrack-CE's score: the attention of the template centre to each search token, over heads
             # and centre tokens; the best ceil(ratio * n) stay, in their raster order.
             score = weights[..., kz:].mean(dim=(1, 2))
@@ -202,8 +207,7 @@ class BDTrackNet(nn.Module):
                 x = x.index_put((rows,), x_rows)
                 if keep_rows is not None:
                     # Exited rows no longer read theirs: they get any indices of the new width.
-                    if keep is None:
-                        keep = torch.arange(cfg.num_search_tokens, device=device).expand(b, -1)
+                    keep = self.every_search_token(b, device) if keep is None else keep
                     keep = keep[:, : keep_rows.shape[1]].index_put((rows,), keep_rows)
             executed = executed + active.long()
         out = {"tokens": x, "exit_scores": exit_scores, "exit_mask": exit_mask, "exit_layer": executed}

@@ -71,6 +71,12 @@ class DepthResult:
     tokens: Callable[[int], Any]
 
 
+def token_feeds(state: Any) -> dict[str, Any]:
+    """A token handle as the inputs of the next graph: ``{"tokens": ...}``, or under candidate elimination
+    (where a runtime hands on ``{"tokens", "keep"}``) both, tokens first."""
+    return dict(state) if isinstance(state, dict) else {"tokens": state}
+
+
 class GraphRuntime(Protocol):
     """What a runtime offers the host loop. Token handles are opaque (numpy arrays, OpenVINO tensors)."""
 

@@ -27,7 +27,7 @@ from torch import nn
 from bdtrack.config import DYNAMIC, ExitPolicy, to_dict
 from bdtrack.export.graphs import BlockGraph, DepthGraph, HeadGraph, StemGraph, TemplateGraph
 from bdtrack.export.manifest import GraphSpec, Manifest, exit_rule, preprocessing
-from bdtrack.tracking.engine import DepthResult, Maps
+from bdtrack.tracking.engine import DepthResult, Maps, token_feeds
 from bdtrack.tracking.engines_export import ExportedEngine
 
 log = logging.getLogger(__name__)
@@ -226,7 +226,7 @@ class CudaGraphRuntime:
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
         piece = self.piece(f"block_{b}")
-        for buffer, value in zip(piece.inputs, _parts(tokens), strict=True):
+        for buffer, value in zip(piece.inputs, token_feeds(tokens).values(), strict=True):
             buffer.copy_(value)
         packed, *state = piece.run()
         return self._state(state), None if packed is None else np.float32(packed.cpu().numpy()[0])
@@ -237,13 +237,9 @@ class CudaGraphRuntime:
 
     def head(self, tokens: Any) -> Maps:
         piece = self.piece("head")
-        piece.inputs[0].copy_(_parts(tokens)[0])
+        piece.inputs[0].copy_(token_feeds(tokens)["tokens"])
         packed, *_ = piece.run()
         return self._maps(packed.cpu().numpy())
-
-
-def _parts(state: Any) -> list[torch.Tensor]:
-    return [state["tokens"], state["keep"]] if isinstance(state, dict) else [state]
 
 
 def network_manifest(net: nn.Module) -> Manifest:

@@ -14,7 +14,7 @@ import numpy as np
 from bdtrack.export import require
 from bdtrack.export.graphs import MAP_OUTPUTS
 from bdtrack.export.manifest import ExportError, Manifest
-from bdtrack.tracking.engine import DepthResult, Maps
+from bdtrack.tracking.engine import DepthResult, Maps, token_feeds
 
 _WHAT = "the onnxruntime backend"
 
@@ -105,11 +105,11 @@ class OnnxRuntimeGraphs:
         return _state(out, "tokens", "keep"), _score(out)
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
-        out = self._run(f"block_{b}", tokens if isinstance(tokens, dict) else {"tokens": tokens})
+        out = self._run(f"block_{b}", token_feeds(tokens))
         return _state(out, "tokens_out", "keep_out"), _score(out)
 
     def head(self, tokens: Any) -> Maps:
-        return _maps(self._run("head", {"tokens": tokens["tokens"] if isinstance(tokens, dict) else tokens}))
+        return _maps(self._run("head", {"tokens": token_feeds(tokens)["tokens"]}))
 
 
 def _state(out: dict[str, np.ndarray], tokens: str, keep: str) -> Any:

@@ -19,7 +19,7 @@ from bdtrack.export import require
 from bdtrack.export.graphs import MAP_OUTPUTS
 from bdtrack.export.manifest import ExportError, Manifest
 from bdtrack.export.openvino import PRECISIONS, compile_config
-from bdtrack.tracking.engine import DepthResult, Maps
+from bdtrack.tracking.engine import DepthResult, Maps, token_feeds
 
 _WHAT = "the openvino backend"
 
@@ -49,6 +49,8 @@ class OpenVinoGraphs:
             have = "int8" if manifest.quantization else "fp32"
             raise ExportError(f"export {manifest.root} holds {have} graphs; precision {precision!r} was asked for")
         self.manifest = manifest
+        # Under candidate elimination the graphs hand on the running search tokens (keep) with the tokens.
+        self._eliminates = bool(manifest.model.get("ce_blocks"))
         self.precision = precision
         self.config = compile_config(precision, threads)
         self._core = self._ov.Core()
@@ -157,14 +159,14 @@ class OpenVinoGraphs:
 
     def block(self, b: int, tokens: Any) -> tuple[Any, np.float32 | None]:
         req = self.request(f"block_{b}")
-        for name, tensor in (tokens if isinstance(tokens, dict) else {"tokens": tokens}).items():
+        for name, tensor in token_feeds(tokens).items():
             req.set_tensor(name, tensor)
         req.infer()
         return self._state(req, "tokens_out", "keep_out"), self._score(f"block_{b}", req)
 
     def _state(self, req: Any, tokens: str, keep: str) -> Any:
         """The tokens between graphs: the tensor, or under candidate elimination ``{"tokens", "keep"}``."""
-        if any(keep in port.get_names() for port in req.model_outputs):
+        if self._eliminates:
             return {"tokens": req.get_tensor(tokens), "keep": req.get_tensor(keep)}
         return req.get_tensor(tokens)
 
@@ -173,7 +175,7 @@ class OpenVinoGraphs:
 
     def head(self, tokens: Any) -> Maps:
         req = self.request("head")
-        req.set_tensor("tokens", tokens["tokens"] if isinstance(tokens, dict) else tokens)
+        req.set_tensor("tokens", token_feeds(tokens)["tokens"])
         req.infer()
         return _maps(req)
 
