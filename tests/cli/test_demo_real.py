@@ -22,12 +22,14 @@ def test_demo_tracks_the_real_clips(tmp_path, capsys):
     printed = capsys.readouterr().out
     real = [a for a in read_annotations() if a.name in picked.split(",")]
     assert len(real) == 2 and "real footage: 2 annotated targets" in printed
-    for row in ("| BDTrack (dynamic)", "| correlation baseline", "| OpenCV CSRT", "| OpenCV KCF"):
+    for row in ("| BDTrack (dynamic)", "| correlation baseline", "| OpenCV CSRT", "| OpenCV KCF", "| init box held"):
         assert row in printed
     for ann in real:
         boxes = read_boxes(out / "results" / "opencv_csrt" / f"{ann.name}.txt")
         assert len(boxes) == len(ann.boxes)
         assert np.allclose(boxes[0], ann.boxes[0])  # every tracker starts from the annotation's first box
+        held = read_boxes(out / "results" / "init_box_held" / f"{ann.name}.txt")
+        assert np.allclose(held, ann.boxes[0])
     video = cv2.VideoCapture(str(out / "demo.mp4"))
     assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == 21  # bikes_taxi's frames
 

@@ -91,7 +91,7 @@ def tracker_spec(args: argparse.Namespace, threads: int):
 
     check_network_options(args)
     kind, name = parse_tracker(args.tracker)
-    if kind in ("opencv", "correlation"):
+    if kind in ("opencv", "correlation", "static"):
         return TrackerSpec(kind, name)
     overrides = (f"exit_policy={args.exit_policy}", *args.override)
     return TrackerSpec(

@@ -112,9 +112,9 @@ def exit_policy_value(text: str) -> str:
 
 
 def tracker_value(text: str) -> str:
-    """``bdtrack``, ``correlation`` (the training-free baseline) or ``opencv:NAME`` (an OpenCV contrib
-    tracker, :mod:`bdtrack.evaluation.peers`)."""
-    if text in ("bdtrack", "correlation"):
+    """``bdtrack``, ``correlation`` (the training-free baseline), ``static`` (the init box held) or
+    ``opencv:NAME`` (an OpenCV contrib tracker, :mod:`bdtrack.evaluation.peers`)."""
+    if text in ("bdtrack", "correlation", "static"):
         return text
     from bdtrack.evaluation.runner import parse_tracker
 
@@ -265,13 +265,14 @@ def add_export_dir_argument(p: argparse.ArgumentParser) -> None:
 
 
 def add_tracker_argument(p: argparse.ArgumentParser) -> None:
-    """``--tracker``: BDTrack, the correlation baseline or an OpenCV peer (track and eval)."""
+    """``--tracker``: BDTrack, the correlation baseline, the static box or an OpenCV peer (track and eval)."""
     p.add_argument(
         "--tracker",
         default="bdtrack",
         type=tracker_value,
-        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline) or opencv:NAME "
-        "with NAME kcf, csrt, mil, mosse, medianflow, tld, boosting",
+        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline), static (the init box "
+        "on every frame: what no tracking scores) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, "
+        "tld, boosting",
     )
 
 

@@ -73,7 +73,7 @@ def build(args: argparse.Namespace, threads: int):
     from bdtrack.tracking import Tracker
 
     kind, name = parse_tracker(args.tracker)
-    if kind in ("opencv", "correlation"):
+    if kind in ("opencv", "correlation", "static"):
         return build_tracker(TrackerSpec(kind, name, device=args.device))
     return Tracker.from_weights(
         args.weights,

@@ -1,4 +1,5 @@
-"""Classical CPU trackers from opencv-contrib, behind the same interface as :class:`bdtrack.tracking.Tracker`.
+"""Classical CPU trackers from opencv-contrib, and the init box held still, behind the same interface as
+:class:`bdtrack.tracking.Tracker`.
 
 ``initialize(frame, box)`` / ``track(frame) -> TrackResult``, frames BGR uint8. KCF, CSRT and MIL use
 OpenCV's current API (integer rectangles); MOSSE, MedianFlow, TLD and Boosting exist only in
@@ -6,7 +7,11 @@ OpenCV's current API (integer rectangles); MOSSE, MedianFlow, TLD and Boosting e
 adapter then keeps the last good box, counts the event in :attr:`OpenCVTracker.fallbacks` and returns
 score 0.0 (1.0 otherwise). ``exit_layer`` is always 0: these trackers have no blocks.
 
-They need the contrib build: the package depends on ``opencv-contrib-python-headless`` only, because two
+:class:`StaticTracker` never moves: every frame gets the first frame's box. It is the floor of every
+table: what a benchmark gives a tracker that does not track, which is a lot where the camera and the
+target stand still (docs/realclips.md).
+
+The OpenCV trackers need the contrib build: the package depends on ``opencv-contrib-python-headless`` only, because two
 OpenCV distributions in one environment overwrite each other's ``cv2``.
 """
 
@@ -112,3 +117,31 @@ class OpenCVTracker:
             log.debug("%s: update failed (ok=%s, box=%s); keeping %s", self.name, ok, tuple(box), tuple(self._box))
         # OpenCV's failure flag is the only state it gives: lost while update() fails.
         return TrackResult(tuple(float(v) for v in self._box), 1.0 if good else 0.0, 0, "tracked" if good else "lost")
+
+
+class StaticTracker:
+    """The init box on every frame: what a benchmark scores without any tracking.
+
+    Its score is 1.0 and its state ``tracked`` on every frame (it cannot tell), its ``exit_layer`` 0.
+    """
+
+    name = "static"
+
+    def __init__(self) -> None:
+        self._box: np.ndarray | None = None
+
+    @property
+    def box(self) -> tuple[float, float, float, float] | None:
+        return None if self._box is None else tuple(float(v) for v in self._box)
+
+    def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
+        """Remembers ``box`` = (x, y, w, h), checked against ``frame``."""
+        image = _check_frame(frame, "init frame")
+        self._box = check_box(box, image.shape[:2], where).copy()
+
+    def track(self, frame: np.ndarray) -> TrackResult:
+        """The init box, whatever ``frame`` shows (the frame is still checked)."""
+        if self._box is None:
+            raise RuntimeError("StaticTracker.track() called before initialize()")
+        _check_frame(frame, "frame")
+        return TrackResult(tuple(float(v) for v in self._box), 1.0, 0, "tracked")
