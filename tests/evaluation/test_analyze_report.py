@@ -130,6 +130,12 @@ def test_paper_table_with_two_datasets_and_average(tmp_path, bench, capsys):
     assert "| Tracker | UAV123 Prec. | UAV123 Succ. | Custom Prec. | Custom Succ. | Avg. Prec. | Avg. Succ. |" in table
     good_row = next(line for line in table.splitlines() if line.startswith("| good |"))
     assert good_row.count("**") == 12  # best in all six columns
+    # Per sequence: the good tracker is exact (IoU 1 passes 20 of the 21 thresholds 0, 0.05 … 1; P@20 1); the
+    # poor one is 15 px off in x and y on a 40-px square: IoU 25·25/(2·1600 − 625) = 0.243 passes 5 of them
+    # (0 … 0.2), and its centre error of 21.2 px is over 20.
+    section = table.split("## UAV123: per sequence, AUC / P@20\n", 1)[1].strip().split("\n\n", 1)[0]
+    assert section.splitlines()[0] == "| Sequence | good AUC / P@20 | poor AUC / P@20 |"
+    assert "| square_a | 95.2 / 100.0 | 23.8 / 0.0 |" in section.splitlines()
     scores = json.loads((out / "scores.json").read_text())
     assert scores["good"]["uav123"]["overall"]["auc"] == pytest.approx(20 / 21)
     assert scores["poor"]["uav123"]["overall"]["convention"] == "pysot"

@@ -5,7 +5,7 @@ Each ``--dataset`` pairs with the ``--root`` in the same position. Results are f
 or, with one dataset, a flat ``RESULTS_DIR/<seq>.txt`` (see :mod:`bdtrack.evaluation.report`). Any
 tracker's raw results in the standard format are scored the same way.
 
-Writes to ``--out``: ``table.md`` (paper layout, details, attributes), ``table.tex``, ``scores.json``,
+Writes to ``--out``: ``table.md`` (paper layout, details, attributes, per sequence), ``table.tex``, ``scores.json``,
 ``<dataset>_success.png`` / ``<dataset>_precision.png``, the same per attribute
 (``<dataset>_<ATTR>_success.png``), ``<dataset>_cle_<seq>.png`` for ``--cle-sequence``, and
 ``<dataset>_exit_depths.png`` (the histogram of executed blocks) when the results carry exit files, and

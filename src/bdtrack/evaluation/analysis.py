@@ -89,8 +89,8 @@ class Report:
         return {q.name for s in self.scores for q in s.sequences}
 
     def markdown(self) -> str:
-        """``table.md``: the paper's table, per dataset the details and the attribute tables, the speed, and
-        the exit policies against the fixed-depth curve where there are any."""
+        """``table.md``: the paper's table, per dataset the details, the attribute tables and every sequence's
+        scores, the speed, and the exit policies against the fixed-depth curve where there are any."""
         labels, scores = self.labels, self.scores
         conv = self.convention
         parts = [
@@ -104,6 +104,9 @@ class Report:
                 table = report.markdown_attributes(scores, d, metric)
                 if table:
                     parts += [f"\n## {labels[d]}: {title} per attribute (sequences)\n", table]
+            table = report.markdown_sequences(scores, d)
+            if table:
+                parts += [f"\n## {labels[d]}: per sequence, AUC / P@20\n", table]
         parts += ["\n## Speed\n", *(f"- {line}" for line in report.speed_lines(scores))]
         for d in (d for d in self.datasets if self.policy_runs[d]):
             parts += [f"\n## {labels[d]}: accuracy against depth and speed (BDTrack exit policies)\n"]

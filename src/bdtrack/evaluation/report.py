@@ -367,6 +367,24 @@ def markdown_attributes(scores: list[TrackerScore], dataset: str, metric: str = 
     return "\n".join(lines)
 
 
+def markdown_sequences(scores: list[TrackerScore], dataset: str) -> str:
+    """Sequences × trackers on one dataset: each cell AUC / P@20 of that tracker on that sequence ("–" where
+    it has no result), so that a mean can be traced to the targets behind it."""
+    subset = [s for s in scores if s.dataset == dataset]
+    per = [{q.name: q for q in s.sequences} for s in subset]
+    names = sorted({name for p in per for name in p})
+    if not names:
+        return ""
+    lines = [
+        "| Sequence | " + " | ".join(f"{s.tracker} AUC / P@20" for s in subset) + " |",
+        "|---|" + "---:|" * len(subset),
+    ]
+    for name in names:
+        cells = [f"{_pct(p[name].auc)} / {_pct(p[name].precision_at_20)}" if name in p else "–" for p in per]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def speed_lines(scores: list[TrackerScore]) -> list[str]:
     out = []
     for s in scores:
