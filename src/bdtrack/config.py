@@ -262,6 +262,11 @@ class TrackConfig:
         redetect_growth: Search side factor per lost frame while growing.
         redetect_grow_frames: Lost frames with a grown local search before whole-frame searches.
         redetect_max_tiles: Most tiles of one whole-frame search (larger tiles when more would be needed).
+        redetect_search: How a whole-frame search finds its candidates: ``tiles`` (the network on every
+            tile) or ``proposals`` (the network on ``redetect_proposals`` search crops centred where the
+            frame's ImageNet EfficientNet-Lite0 features best match the first frame's target;
+            :mod:`bdtrack.tracking.proposals`) [departure].
+        redetect_proposals: Search crops of one ``proposals`` search.
     """
 
     template_factor: float = 2.0
@@ -285,12 +290,15 @@ class TrackConfig:
     redetect_growth: float = 1.5
     redetect_grow_frames: int = 3
     redetect_max_tiles: int = 24
+    redetect_search: str = "tiles"
+    redetect_proposals: int = 3
 
     def __post_init__(self) -> None:
         _check_choice("track.crop_mode", self.crop_mode, ("ostrack", "exact"))
         _check_choice("track.map_back", self.map_back, ("crop", "ostrack"))
         _check_choice("track.color", self.color, ("bgr", "rgb"))
         _check_choice("track.box_update", self.box_update, ("argmax", "penalty"))
+        _check_choice("track.redetect_search", self.redetect_search, ("tiles", "proposals"))
         # Given as text (YAML, overrides, TrackConfig(exit_policy="full")): parsed here, once.
         object.__setattr__(self, "exit_policy", parse_exit_policy(self.exit_policy, source="track.exit_policy"))
         for key in ("template_factor", "search_factor"):
@@ -309,10 +317,16 @@ class TrackConfig:
                 f"track.lost_threshold={self.lost_threshold} and uncertain_threshold={self.uncertain_threshold} "
                 "must satisfy 0 <= lost <= uncertain <= 1"
             )
-        if self.state_window < 1 or self.redetect_grow_frames < 0 or self.redetect_max_tiles < 1:
+        if (
+            self.state_window < 1
+            or self.redetect_grow_frames < 0
+            or self.redetect_max_tiles < 1
+            or self.redetect_proposals < 1
+        ):
             raise ConfigError(
-                f"track.state_window={self.state_window} and redetect_max_tiles={self.redetect_max_tiles} must be "
-                f"at least 1, redetect_grow_frames={self.redetect_grow_frames} at least 0"
+                f"track.state_window={self.state_window}, redetect_max_tiles={self.redetect_max_tiles} and "
+                f"redetect_proposals={self.redetect_proposals} must be at least 1, "
+                f"redetect_grow_frames={self.redetect_grow_frames} at least 0"
             )
         if not self.redetect_growth >= 1:
             raise ConfigError(f"track.redetect_growth={self.redetect_growth} must be at least 1")

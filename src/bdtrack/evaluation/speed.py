@@ -397,16 +397,17 @@ def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, w
 
 
 def time_whole_frame_search(tracker: Tracker, clip: MovingTargetClip, runs: int = 5) -> dict[str, float]:
-    """Median ms of one whole-frame search of a clip frame as re-detection runs it (every tile of
-    :meth:`Tracker.search_tiles` cropped, then one batch through the engine), with the track started on
-    the clip's first box; and the tile count."""
+    """Median ms of one whole-frame search of a clip frame as re-detection runs it (its windows,
+    :meth:`Tracker.whole_frame_windows`: the tiles, or the appearance proposals found in the frame, cropped,
+    then one batch through the engine), with the track started on the clip's first box; and the window
+    count."""
     tracker.initialize(clip.frame(0), clip.box(0))
     frame = clip.frame(1)
     image = to_rgb(frame, tracker.config.color, "frame")
-    tiles = tracker.search_tiles(image.shape[:2])
     times = []
     for _ in range(runs + 1):  # the first one warms up the batch shape
         t0 = time.perf_counter()
+        tiles = tracker.whole_frame_windows(image)
         tracker.engine.run_batch(np.stack([warp_crop(image, w) for w in tiles]))
         times.append((time.perf_counter() - t0) * 1e3)
     return {"whole_frame_search_ms": statistics.median(times[1:]), "whole_frame_tiles": len(tiles)}
@@ -643,7 +644,7 @@ def format_table(result: dict[str, Any]) -> str:
     if searches:
         lines.append("")
         lines.append(
-            "one whole-frame search of re-detection (all tiles, one batch): "
+            "one whole-frame search of re-detection (its tiles or proposals' crops, one batch): "
             + "; ".join(
                 f"{r['backend']} {r['precision']} {r['whole_frame_search_ms']:.1f} ms ({r['whole_frame_tiles']} tiles)"
                 for r in searches

@@ -10,7 +10,8 @@ back to the image and clipped (``clip_margin``).
 Every frame also gets a state: ``lost`` while the mean score of the last ``state_window`` frames is below
 ``lost_threshold``, ``uncertain`` when the frame's score is below ``uncertain_threshold``, else
 ``tracked``. With ``redetect=on`` a lost track stops moving and searches wider, then the whole frame
-(tiles of the search crop in one batch), until a candidate reaches ``uncertain_threshold``.
+(tiles of the search crop in one batch, or search crops at a few appearance proposals,
+``redetect_search``), until a candidate reaches ``uncertain_threshold``.
 """
 
 from __future__ import annotations
@@ -101,6 +102,8 @@ class Tracker:
         self._state = "tracked"
         self._anchor: np.ndarray | None = None  # the box of the last tracked frame
         self._lost_frames = 0
+        # Whole-frame proposals (redetect_search=proposals), built on the first initialize.
+        self._proposals = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -180,6 +183,12 @@ class Tracker:
         self._scores.clear()
         self._state = "tracked"
         self._lost_frames = 0
+        if self.config.redetect and self.config.redetect_search == "proposals":
+            if self._proposals is None:
+                from bdtrack.tracking.proposals import AppearanceProposals
+
+                self._proposals = AppearanceProposals(self.config.redetect_proposals, self.config.search_factor)
+            self._proposals.set_template(image, init)
 
     def track(self, frame: np.ndarray) -> TrackResult:
         """Finds the target in the next frame."""
@@ -229,7 +238,7 @@ class Tracker:
         else:
             image = to_rgb(frame, cfg.color, "frame")
             hw = image.shape[:2]
-            wins = self.search_tiles(hw)
+            wins = self.whole_frame_windows(image)
             outs = self.engine.run_batch(np.stack([warp_crop(image, w) for w in wins]))
         best_box, best = None, -1.0
         for out, win in zip(outs, wins, strict=True):
@@ -248,6 +257,19 @@ class Tracker:
         else:
             self._box = clip_box(anchor, hw, cfg.clip_margin)
         return TrackResult(tuple(float(v) for v in self._box), max(best, 0.0), layer, self._state)
+
+    def whole_frame_windows(self, image: np.ndarray) -> list[CropWindow]:
+        """The search windows of one whole-frame search of an RGB frame (after :meth:`initialize`): the
+        tiles (:meth:`search_tiles`), or with ``redetect_search=proposals`` search windows of the last
+        confident box's size centred on the frame's appearance proposals."""
+        if self._proposals is None:
+            return self.search_tiles(image.shape[:2])
+        anchor = self._anchor
+        w, h = float(anchor[2]), float(anchor[3])
+        return [
+            self._crop_window(np.array([cx - 0.5 * w, cy - 0.5 * h, w, h]), self.config.search_factor, self.search_size)
+            for cx, cy, _ in self._proposals(image, anchor)
+        ]
 
     def search_tiles(self, hw: tuple[int, int]) -> list[CropWindow]:
         """The search-crop tiles of a whole-frame search of an (H, W) frame, overlapping by a quarter.

@@ -1,0 +1,84 @@
+"""Whole-frame re-detection proposals from ImageNet features (``TrackConfig.redetect_search=proposals``).
+
+A whole-frame search in tiles runs the network once per tile (up to ``redetect_max_tiles``, 24): a second or
+more a frame on a 2-core CPU. Proposals replace the tiles by a few places worth a look. At the first frame
+the cells of EfficientNet-Lite0's stride-8 features (ImageNet weights of the PyPI wheel, the features of the
+correlation baseline, :mod:`bdtrack.tracking.correlation`) that cover the target are the kernel. On a lost
+frame the whole frame is resized so that the last confident box has the kernel's scale (never beyond
+``max_side`` pixels), its features are cross-correlated with the kernel (cosine), and the ``count`` best
+peaks, each at least a kernel apart, are where the network's search crops go.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import torch
+
+from bdtrack.tracking.correlation import CorrelationTracker, centre_kernel, cosine_response
+
+STRIDE = 8
+CROP = 256
+
+
+class AppearanceProposals:
+    """Places in a whole frame that look like the first frame's target.
+
+    Args:
+        count: Proposals per frame.
+        search_factor: The template crop's side over sqrt(w·h), resized to 256 px (as the correlation
+            baseline's crop: the target's side is then 64 px, 8 feature cells).
+        max_side: Longest side of the resized frame (bounds the cost for tiny targets, whose frame would
+            otherwise be enlarged many times).
+        device: Torch device of the features.
+    """
+
+    def __init__(self, count: int = 3, search_factor: float = 4.0, max_side: int = 1024, device: str = "cpu") -> None:
+        if count < 1 or max_side < 2 * STRIDE:
+            raise ValueError(f"count={count} must be at least 1 and max_side={max_side} at least {2 * STRIDE}")
+        self.count = count
+        self.max_side = max_side
+        self.search_factor = search_factor
+        # The correlation baseline's feature extractor (weights, normalisation, crops), used for its features only.
+        self._features = CorrelationTracker(search_factor, CROP, STRIDE, hann=False, color="rgb", device=device)
+        self._kernel: torch.Tensor | None = None
+        self._offset = (0.0, 0.0)
+
+    def set_template(self, image: np.ndarray, box: np.ndarray) -> None:
+        """The kernel from an RGB uint8 frame and the target's (x, y, w, h) box in it."""
+        feats, _, _, px = self._features._feature_map(image, np.asarray(box, np.float64))
+        cells = STRIDE * px  # image pixels per feature cell
+        self._kernel, self._offset = centre_kernel(feats, box[2] / cells, box[3] / cells)
+
+    def scale_for(self, hw: tuple[int, int], box: np.ndarray) -> float:
+        """Resized pixels per frame pixel for a frame of (H, W) whose target is ``box``."""
+        scale = CROP / (self.search_factor * math.sqrt(float(box[2]) * float(box[3])))
+        return min(scale, self.max_side / max(hw))
+
+    def __call__(self, image: np.ndarray, box: np.ndarray) -> list[tuple[float, float, float]]:
+        """The proposals in an RGB uint8 frame for a target of ``box``'s size: (cx, cy, cosine) in frame
+        pixels, best first."""
+        if self._kernel is None:
+            raise RuntimeError("AppearanceProposals called before set_template()")
+        h, w = image.shape[:2]
+        scale = self.scale_for((h, w), box)
+        nw = max(2 * STRIDE, round(w * scale / STRIDE) * STRIDE)
+        nh = max(2 * STRIDE, round(h * scale / STRIDE) * STRIDE)
+        small = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+        response = cosine_response(self._features.features_of(small), self._kernel)[0, 0].clone()
+        kh, kw = self._kernel.shape[-2:]
+        sx, sy = w / nw, h / nh
+        out = []
+        for _ in range(self.count):
+            iy, ix = divmod(int(response.argmax()), response.shape[1])
+            value = float(response[iy, ix])
+            if not value > -1.5:  # every cell already taken by a better peak
+                break
+            # The window centred on output cell (iy, ix) covers input cells iy − kh//2 … (padding kh//2).
+            cy = (iy - kh // 2 + kh / 2.0 + self._offset[0]) * STRIDE * sy
+            cx = (ix - kw // 2 + kw / 2.0 + self._offset[1]) * STRIDE * sx
+            out.append((cx, cy, value))
+            response[max(0, iy - kh) : iy + kh + 1, max(0, ix - kw) : ix + kw + 1] = -2.0
+        return out
