@@ -112,11 +112,11 @@ def digest(obj) -> str:
     return h.hexdigest()[:16]
 
 
-def simd_family() -> str:
-    """The vector instructions NumPy dispatches to here: ``avx512`` (AVX-512F, the Xeon the hashes were first
-    recorded on), ``avx2`` (AVX2 with FMA, the EPYC) or ``other``. Its transcendental functions (sin, cos,
-    exp) differ in the last bits between those paths, so the generator's floats, and the hashes of plans,
-    geometry and some JPEG frames, are recorded per family."""
+def numpy_family() -> str:
+    """The vector instructions NumPy dispatches to here: ``avx512`` (AVX-512F with the Skylake-X set),
+    ``avx2`` (AVX2 with FMA) or ``other``. Its transcendental functions (sin, cos, exp) differ in the last
+    bits between those paths, so the generator's floats, and the hashes of plans, geometry and some JPEG
+    frames, differ."""
     from numpy._core._multiarray_umath import __cpu_features__ as features
 
     if features.get("AVX512F") and features.get("AVX512_SKX"):
@@ -126,11 +126,53 @@ def simd_family() -> str:
     return "other"
 
 
+# OpenBLAS's kernel names by the vector width of their double-precision GEMM (SapphireRapids and Cooperlake
+# use SkylakeX's; Zen uses Haswell's).
+_BLAS_FAMILIES = {
+    "SkylakeX": "avx512",
+    "Cooperlake": "avx512",
+    "SapphireRapids": "avx512",
+    "Haswell": "avx2",
+    "Zen": "avx2",
+}
+
+
+def blas_family() -> str:
+    """The vector width of the matrix-product kernel NumPy's OpenBLAS picked for this CPU: ``avx512``,
+    ``avx2`` or ``other`` (also where NumPy carries no OpenBLAS). OpenBLAS chooses by CPU model, not by
+    the instruction set alone: on the AMD EPYC of family 26 (AVX-512 present) it runs its Haswell (AVX2)
+    kernel, and the generator's geometry, which goes through ``@``, hashes differently from the Xeon's."""
+    import ctypes
+    import glob
+    import os
+
+    libs = glob.glob(os.path.join(os.path.dirname(np.__file__) + ".libs", "libscipy_openblas*.so*"))
+    if not libs:
+        return "other"
+    lib = ctypes.CDLL(libs[0])
+    for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename"):
+        if hasattr(lib, symbol):
+            corename = getattr(lib, symbol)
+            corename.restype = ctypes.c_char_p
+            return _BLAS_FAMILIES.get(corename().decode(), "other")
+    return "other"
+
+
+def simd_family() -> tuple[str, str]:
+    """The (NumPy, OpenBLAS) vector families the generator's hashes depend on here. Recorded: (avx512,
+    avx512) on the Xeon with AMX (sessions 6-10), (avx2, avx2) on the AVX2-only AMD EPYC 25/1, (avx512,
+    avx2) on the AMD EPYC 26/2 with AVX-512."""
+    return numpy_family(), blas_family()
+
+
 def recorded(tables: dict):
     """This CPU family's table of recorded hashes; the test is skipped, saying why, where none was recorded."""
     import pytest
 
     family = simd_family()
     if family not in tables:
-        pytest.skip(f"no generator hashes recorded for this CPU's NumPy SIMD paths ({family}; have {sorted(tables)})")
+        pytest.skip(
+            f"no generator hashes recorded for this CPU's (NumPy SIMD, OpenBLAS kernel) families {family}; "
+            f"recorded: {sorted(tables)}"
+        )
     return tables[family]
