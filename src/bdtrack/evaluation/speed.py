@@ -38,6 +38,7 @@ from bdtrack.config import ExitPolicy, TrackConfig, parse_exit_policy, track_con
 from bdtrack.data.crops import warp_crop
 from bdtrack.models.bdtrack import BDTrackNet
 from bdtrack.models.profile import exit_depths, macs_at_depth
+from bdtrack.tracking.backend import BackendChoice
 from bdtrack.tracking.engine import Engine, EngineOutput, TorchEngine
 from bdtrack.tracking.engines_export import build_export_engine
 from bdtrack.tracking.frames import to_rgb
@@ -396,11 +397,11 @@ def time_tracker(tracker: Tracker, timed: TimedEngine, clip: MovingTargetClip, w
     return row
 
 
-def time_whole_frame_search(tracker: Tracker, clip: MovingTargetClip, runs: int = 5) -> dict[str, float]:
+def time_whole_frame_search(tracker: Tracker, clip: MovingTargetClip, runs: int = 5) -> dict[str, Any]:
     """Median ms of one whole-frame search of a clip frame as re-detection runs it (its windows,
     :meth:`Tracker.whole_frame_windows`: the tiles, or the appearance proposals found in the frame, cropped,
-    then one batch through the engine), with the track started on the clip's first box; and the window
-    count."""
+    then one batch through the engine), with the track started on the clip's first box; the window count
+    and what the windows are (``tiles`` or ``proposals``)."""
     tracker.initialize(clip.frame(0), clip.box(0))
     frame = clip.frame(1)
     image = to_rgb(frame, tracker.config.color, "frame")
@@ -410,7 +411,9 @@ def time_whole_frame_search(tracker: Tracker, clip: MovingTargetClip, runs: int 
         tiles = tracker.whole_frame_windows(image)
         tracker.engine.run_batch(np.stack([warp_crop(image, w) for w in tiles]))
         times.append((time.perf_counter() - t0) * 1e3)
-    return {"whole_frame_search_ms": statistics.median(times[1:]), "whole_frame_tiles": len(tiles)}
+    kind = "proposals" if tracker.config.redetect_search == "proposals" else "tiles"
+    ms = statistics.median(times[1:])
+    return {"whole_frame_search_ms": ms, "whole_frame_tiles": len(tiles), "whole_frame_kind": kind}
 
 
 def time_cnn_stem(net: BDTrackNet, frames: int, warmup: int) -> Row:
@@ -542,7 +545,9 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         tracker = Tracker(timed, config, net.cfg.template_size, net.cfg.search_size)
         time_tracker(tracker, timed, clip, cfg.warmup, row)
         if policy == policies[0]:
-            row.extra.update(time_whole_frame_search(Tracker(engine, config, *sizes), clip))
+            choice = BackendChoice(backend, backend, "asked for", precision)
+            searcher = Tracker(engine, config, *sizes, backend=choice, threads=threads)
+            row.extra.update(time_whole_frame_search(searcher, clip))
         compiled = getattr(getattr(engine, "runtime", None), "effective_precision", None)
         if compiled and compiled != precision:  # OpenVINO with --bf16 yes where it has no bf16
             row.extra["compiled_as"] = compiled
@@ -646,7 +651,8 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(
             "one whole-frame search of re-detection (its tiles or proposals' crops, one batch): "
             + "; ".join(
-                f"{r['backend']} {r['precision']} {r['whole_frame_search_ms']:.1f} ms ({r['whole_frame_tiles']} tiles)"
+                f"{r['backend']} {r['precision']} {r['whole_frame_search_ms']:.1f} ms "
+                f"({r['whole_frame_tiles']} {r.get('whole_frame_kind', 'tiles')})"
                 for r in searches
             )
         )

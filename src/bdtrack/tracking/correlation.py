@@ -125,11 +125,15 @@ class CorrelationTracker:
         self._offset = (0.0, 0.0)
         self._box: np.ndarray | None = None
 
+    def normalised(self, crop: np.ndarray) -> torch.Tensor:
+        """(1, 3, H, W): an RGB uint8 crop as the feature module's input."""
+        x = torch.from_numpy(np.ascontiguousarray(crop)).to(self.device).permute(2, 0, 1)[None].float() / 255.0
+        return (x - self._mean) / self._std
+
     def features_of(self, crop: np.ndarray) -> torch.Tensor:
         """(1, C, n, n) features of an RGB uint8 crop."""
-        x = torch.from_numpy(np.ascontiguousarray(crop)).to(self.device).permute(2, 0, 1)[None].float() / 255.0
         with torch.no_grad():
-            return self.features((x - self._mean) / self._std)
+            return self.features(self.normalised(crop))
 
     def _feature_map(self, image: np.ndarray, box: np.ndarray) -> tuple[torch.Tensor, float, float, float]:
         """Features of the crop around ``box`` and the crop's (x0, y0, image px per crop px)."""

@@ -76,11 +76,20 @@ class Tracker:
     """
 
     def __init__(
-        self, engine: Engine, config: TrackConfig | None = None, template_size: int = 128, search_size: int = 256
+        self,
+        engine: Engine,
+        config: TrackConfig | None = None,
+        template_size: int = 128,
+        search_size: int = 256,
+        *,
+        backend: BackendChoice | None = None,
+        threads: int | None = None,
     ) -> None:
         self.engine = engine
-        # What runs the network and why (set by from_net; a tracker built on an engine names none).
-        self.backend: BackendChoice | None = None
+        # What runs the network and why (from_net names it; a tracker built on an engine may). The
+        # proposals' features run where it says (and with the exported backend's ``threads``).
+        self.backend = backend
+        self._threads = threads
         self.config = config or TrackConfig()
         # The engine runs the policy it was built with; a config naming another would misreport it.
         owned = getattr(engine, "exit_policy", None)
@@ -126,9 +135,7 @@ class Tracker:
         on top (:attr:`BDTrackNet.track_defaults`, :func:`bdtrack.config.track_config`)."""
         config = config or track_config(net.track_defaults)
         engine, choice = build_engine(net, backend, device, precision, config.exit_policy, export_dir, threads)
-        tracker = cls(engine, config, net.cfg.template_size, net.cfg.search_size)
-        tracker.backend = choice
-        return tracker
+        return cls(engine, config, net.cfg.template_size, net.cfg.search_size, backend=choice, threads=threads)
 
     @classmethod
     def from_weights(
@@ -187,7 +194,9 @@ class Tracker:
             if self._proposals is None:
                 from bdtrack.tracking.proposals import AppearanceProposals
 
-                self._proposals = AppearanceProposals(self.config.redetect_proposals, self.config.search_factor)
+                self._proposals = AppearanceProposals(
+                    self.config.redetect_proposals, self.config.search_factor, **self._proposal_runtime()
+                )
             self._proposals.set_template(image, init)
 
     def track(self, frame: np.ndarray) -> TrackResult:
@@ -257,6 +266,14 @@ class Tracker:
         else:
             self._box = clip_box(anchor, hw, cfg.clip_margin)
         return TrackResult(tuple(float(v) for v in self._box), max(best, 0.0), layer, self._state)
+
+    def _proposal_runtime(self) -> dict[str, object]:
+        """Where the proposals' whole-frame features run: in OpenVINO, at the network's precision (int8's
+        float parts: fp32) and threads, when OpenVINO runs the network; else in PyTorch."""
+        if self.backend is None or self.backend.backend != "openvino":
+            return {}
+        precision = "bf16" if self.backend.precision == "bf16" else "fp32"
+        return {"runtime": "openvino", "precision": precision, "threads": self._threads}
 
     def whole_frame_windows(self, image: np.ndarray) -> list[CropWindow]:
         """The search windows of one whole-frame search of an RGB frame (after :meth:`initialize`): the
