@@ -127,7 +127,8 @@ def numpy_family() -> str:
 
 
 # OpenBLAS's kernel names by the vector width of their double-precision GEMM (SapphireRapids and Cooperlake
-# use SkylakeX's; Zen uses Haswell's).
+# use SkylakeX's). Haswell was seen on the EPYC 26/2; the AVX2-only EPYC 25/1's name was not recorded (its
+# OpenBLAS takes Haswell's or Zen's kernels, both AVX2).
 _BLAS_FAMILIES = {
     "SkylakeX": "avx512",
     "Cooperlake": "avx512",
@@ -137,32 +138,26 @@ _BLAS_FAMILIES = {
 }
 
 
-def blas_family() -> str:
-    """The vector width of the matrix-product kernel NumPy's OpenBLAS picked for this CPU: ``avx512``,
-    ``avx2`` or ``other`` (also where NumPy carries no OpenBLAS). OpenBLAS chooses by CPU model, not by
-    the instruction set alone: on the AMD EPYC of family 26 (AVX-512 present) it runs its Haswell (AVX2)
-    kernel, and the generator's geometry, which goes through ``@``, hashes differently from the Xeon's."""
-    import ctypes
-    import glob
-    import os
-
-    libs = glob.glob(os.path.join(os.path.dirname(np.__file__) + ".libs", "libscipy_openblas*.so*"))
-    if not libs:
-        return "other"
-    lib = ctypes.CDLL(libs[0])
-    for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename"):
-        if hasattr(lib, symbol):
-            corename = getattr(lib, symbol)
-            corename.restype = ctypes.c_char_p
-            return _BLAS_FAMILIES.get(corename().decode(), "other")
-    return "other"
+def blas_core() -> str:
+    """The kernel NumPy's OpenBLAS picked for this CPU (threadpoolctl's ``architecture``), or why it is
+    unknown. OpenBLAS chooses by CPU model, not by the instruction set alone: on the AMD EPYC of family 26
+    (AVX-512 present) it runs its Haswell (AVX2) kernel, and the generator's geometry, which goes through
+    ``@``, hashes differently from the Xeon's."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return "unknown (threadpoolctl is not installed)"
+    cores = [i.get("architecture") for i in threadpool_info() if i.get("internal_api") == "openblas"]
+    if not cores:
+        return "unknown (NumPy's BLAS is not OpenBLAS)"
+    return str(cores[0])
 
 
 def simd_family() -> tuple[str, str]:
-    """The (NumPy, OpenBLAS) vector families the generator's hashes depend on here. Recorded: (avx512,
-    avx512) on the Xeon with AMX (sessions 6-10), (avx2, avx2) on the AVX2-only AMD EPYC 25/1, (avx512,
-    avx2) on the AMD EPYC 26/2 with AVX-512."""
-    return numpy_family(), blas_family()
+    """The (NumPy, OpenBLAS) vector families the generator's hashes depend on here (``other`` where a
+    family is not known). Recorded: (avx512, avx512) on the Xeon with AMX (sessions 6-10), (avx2, avx2) on
+    the AVX2-only AMD EPYC 25/1, (avx512, avx2) on the AMD EPYC 26/2 with AVX-512."""
+    return numpy_family(), _BLAS_FAMILIES.get(blas_core(), "other")
 
 
 def recorded(tables: dict):
@@ -172,7 +167,7 @@ def recorded(tables: dict):
     family = simd_family()
     if family not in tables:
         pytest.skip(
-            f"no generator hashes recorded for this CPU's (NumPy SIMD, OpenBLAS kernel) families {family}; "
-            f"recorded: {sorted(tables)}"
+            f"no generator hashes recorded for this CPU's (NumPy SIMD, OpenBLAS kernel) families {family} "
+            f"(OpenBLAS kernel: {blas_core()}); recorded: {sorted(tables)}"
         )
     return tables[family]

@@ -18,8 +18,9 @@ from bdtrack.data.synth.writer import SynthSettings
 
 # (split, index, size, frames): (plan, JPEG frames, geometry, target alpha) hashes, per (NumPy, OpenBLAS)
 # family (synth_helpers.simd_family): (avx512, avx512) recorded on the Xeon; (avx2, avx2) on the AVX2-only
-# EPYC 25/1 and (avx512, avx2) on the AVX-512 EPYC 26/2, both from code that gives the Xeon's (commit 1e7961d;
-# the generator is unchanged since). On the EPYC 26/2 with OPENBLAS_CORETYPE=SkylakeX the Xeon's set passes.
+# EPYC 25/1 from the code that gave the Xeon's (commit 1e7961d); (avx512, avx2) on the AVX-512 EPYC 26/2 from
+# the generator of 0e8938b (render restructured in 788f4f1 with the same hashes), which there gives the
+# Xeon's set with OPENBLAS_CORETYPE=SkylakeX.
 FROZEN = {
     ("avx512", "avx512"): {
         ("test", 16, (160, 96), 40): ("e3900870861e6729", "4736af6bfd27db5f", "1a9cda71175faf4b", "38331fea4e1bf3b7"),

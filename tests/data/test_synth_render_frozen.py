@@ -24,8 +24,9 @@ from bdtrack.data.synth.writer import SynthSettings
 
 # Per (NumPy, OpenBLAS) family (synth_helpers.simd_family): (avx512, avx512) recorded on the Xeon from render
 # at df54fc3; (avx2, avx2) on the AVX2-only EPYC 25/1 from the code that gave the Xeon's (commit 1e7961d);
-# (avx512, avx2) on the AVX-512 EPYC 26/2 from the same generator (unchanged since), which there gives the
-# Xeon's set with OPENBLAS_CORETYPE=SkylakeX. Only the geometry hashes depend on the OpenBLAS kernel.
+# (avx512, avx2) on the AVX-512 EPYC 26/2 from the generator of 0e8938b (its render restructured in 788f4f1
+# with the same hashes), which there gives the Xeon's set with OPENBLAS_CORETYPE=SkylakeX. Only the geometry
+# hashes depend on the OpenBLAS kernel.
 # (split, index, size, frames): (JPEG frames, boxes, geometry, target alpha) hashes
 SAMPLED = {
     ("avx512", "avx512"): {

@@ -56,6 +56,24 @@ def test_the_tracker_runs_proposals_where_its_network_runs():
     for backend, runtime in (("openvino", "openvino"), ("torch", "torch")):
         t = Tracker.from_net(net, cfg, backend=backend, threads=1)
         t.initialize(frames[0], gt[0])
-        assert t._proposals.runtime == runtime, backend
+        assert t.proposals.runtime == runtime, backend
+        assert t.proposals._frame_features is None or t.proposals._frame_features._config["INFERENCE_NUM_THREADS"] == 1
+
+
+def test_the_least_recently_used_shape_is_dropped():
+    props = AppearanceProposals(runtime="openvino", precision="bf16", threads=1)
+    features = props._frame_features
+    assert features._config["INFERENCE_PRECISION_HINT"] == "bf16"
+    shapes = [(16, 16 + 8 * i) for i in range(5)]
+    for shape in shapes[:4] + shapes[:1] + shapes[4:]:  # the first is used again before the fifth comes
+        features(props._features.normalised(np.zeros((*shape, 3), np.uint8)))
+    assert [k[2:] for k in features._requests] == [shapes[2], shapes[3], shapes[0], shapes[4]]
+
+
+def test_a_bad_runtime_precision_or_device_is_named():
     with pytest.raises(ValueError, match="runtime='tensorrt'"):
         AppearanceProposals(runtime="tensorrt")
+    with pytest.raises(ValueError, match="precision='int8'"):
+        AppearanceProposals(runtime="openvino", precision="int8")
+    with pytest.raises(ValueError, match="device='cuda'"):
+        AppearanceProposals(runtime="openvino", device="cuda")

@@ -411,7 +411,7 @@ def time_whole_frame_search(tracker: Tracker, clip: MovingTargetClip, runs: int 
         tiles = tracker.whole_frame_windows(image)
         tracker.engine.run_batch(np.stack([warp_crop(image, w) for w in tiles]))
         times.append((time.perf_counter() - t0) * 1e3)
-    kind = "proposals" if tracker.config.redetect_search == "proposals" else "tiles"
+    kind = "tiles" if tracker.proposals is None else "proposals"
     ms = statistics.median(times[1:])
     return {"whole_frame_search_ms": ms, "whole_frame_tiles": len(tiles), "whole_frame_kind": kind}
 
@@ -542,10 +542,11 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         timed = TimedEngine(engine)
         # The tracker a user of these weights gets, with the bench's track overrides on top.
         config = track_config(net.track_defaults, cfg.track_overrides, exit_policy=policy)
-        tracker = Tracker(timed, config, net.cfg.template_size, net.cfg.search_size)
+        # Its backend and threads: where the re-detection proposals' features run (Tracker.from_net's choice).
+        choice = BackendChoice(backend, backend, "asked for", precision)
+        tracker = Tracker(timed, config, *sizes, backend=choice, threads=threads)
         time_tracker(tracker, timed, clip, cfg.warmup, row)
         if policy == policies[0]:
-            choice = BackendChoice(backend, backend, "asked for", precision)
             searcher = Tracker(engine, config, *sizes, backend=choice, threads=threads)
             row.extra.update(time_whole_frame_search(searcher, clip))
         compiled = getattr(getattr(engine, "runtime", None), "effective_precision", None)

@@ -28,7 +28,7 @@ from bdtrack.tracking.correlation import CorrelationTracker, centre_kernel, cosi
 STRIDE = 8
 CROP = 256
 RUNTIMES = ("torch", "openvino")
-# Compiled OpenVINO feature graphs kept per tracker (one per resized-frame shape).
+# Compiled OpenVINO feature graphs kept per tracker (one per resized-frame shape, least recently used dropped).
 _CACHED_SHAPES = 4
 
 
@@ -48,15 +48,15 @@ class _OpenVinoFeatures:
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         key = tuple(x.shape)
-        request = self._requests.get(key)
+        request = self._requests.pop(key, None)  # re-inserted last: the least recently used goes first
         if request is None:
             with warnings.catch_warnings():  # the tracer's notes on the module's shape arithmetic
-                warnings.simplefilter("ignore")
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
                 graph = self._ov.convert_model(self._module, example_input=x)
             request = self._core.compile_model(graph, "CPU", self._config).create_infer_request()
             if len(self._requests) >= _CACHED_SHAPES:
                 self._requests.pop(next(iter(self._requests)))
-            self._requests[key] = request
+        self._requests[key] = request
         return torch.from_numpy(np.array(request.infer({0: x.numpy()})[0]))
 
 
@@ -88,10 +88,12 @@ class AppearanceProposals:
     ) -> None:
         if count < 1 or max_side < 2 * STRIDE:
             raise ValueError(f"count={count} must be at least 1 and max_side={max_side} at least {2 * STRIDE}")
-        if runtime not in RUNTIMES or precision not in ("fp32", "bf16"):
-            raise ValueError(
-                f"runtime={runtime!r} must be one of {', '.join(RUNTIMES)} and precision={precision!r} fp32 or bf16"
-            )
+        if runtime not in RUNTIMES:
+            raise ValueError(f"runtime={runtime!r} is not one of {', '.join(RUNTIMES)}")
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision={precision!r} of the proposals' features is not fp32 or bf16")
+        if runtime == "openvino" and torch.device(device).type != "cpu":
+            raise ValueError(f"runtime='openvino' computes on the CPU; device={device!r} was asked for")
         self.count = count
         self.max_side = max_side
         self.search_factor = search_factor
@@ -100,7 +102,7 @@ class AppearanceProposals:
         self._kernel: torch.Tensor | None = None
         self._offset = (0.0, 0.0)
         self.runtime = runtime
-        self._frame_features = None
+        self._frame_features: _OpenVinoFeatures | None = None
         if runtime == "openvino":
             self._frame_features = _OpenVinoFeatures(self._features.features, precision, threads)
 

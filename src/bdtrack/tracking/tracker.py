@@ -71,6 +71,10 @@ class Tracker:
             names one, as every engine of this package does).
         template_size: Template crop side of the network.
         search_size: Search crop side of the network.
+        backend: What runs the network and why (:meth:`from_net` says); where it is OpenVINO, the
+            re-detection proposals' whole-frame features (``redetect_search=proposals``) run there too, at
+            its precision. None: they run in PyTorch.
+        threads: The exported backend's inference threads (None: its default, all cores).
 
     Use :meth:`from_weights` to build one from a checkpoint, or :meth:`from_net` from a network.
     """
@@ -171,6 +175,12 @@ class Tracker:
     @property
     def box(self) -> tuple[float, float, float, float] | None:
         return None if self._box is None else tuple(float(v) for v in self._box)
+
+    @property
+    def proposals(self):
+        """The whole-frame appearance proposals (:class:`bdtrack.tracking.proposals.AppearanceProposals`)
+        when ``redetect_search=proposals`` and a track has started; else None (whole-frame searches tile)."""
+        return self._proposals
 
     @property
     def state(self) -> str:
