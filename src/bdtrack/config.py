@@ -256,16 +256,18 @@ class TrackConfig:
         redetect: ``off`` (false; the paper: one local search per frame whatever happens) or ``on``
             (true; YAML and ``-o redetect=off`` read on/off as booleans): while lost,
             the box stays where it was, the search region grows by ``redetect_growth`` a frame for
-            ``redetect_grow_frames`` frames, then the whole frame is searched in tiles of the search
-            crop, batched through the network; the track resumes on a candidate that reaches
+            ``redetect_grow_frames`` frames, then the whole frame is searched (``redetect_search``), the
+            crops batched through the network; the track resumes on a candidate that reaches
             ``uncertain_threshold`` [departure].
         redetect_growth: Search side factor per lost frame while growing.
         redetect_grow_frames: Lost frames with a grown local search before whole-frame searches.
         redetect_max_tiles: Most tiles of one whole-frame search (larger tiles when more would be needed).
-        redetect_search: How a whole-frame search finds its candidates: ``tiles`` (the network on every
-            tile) or ``proposals`` (the network on ``redetect_proposals`` search crops centred where the
-            frame's ImageNet EfficientNet-Lite0 features best match the first frame's target;
-            :mod:`bdtrack.tracking.proposals`) [departure].
+        redetect_search: How a whole-frame search finds its candidates: ``proposals`` (default; the
+            network on ``redetect_proposals`` search crops centred where the frame's ImageNet
+            EfficientNet-Lite0 features best match the first frame's target;
+            :mod:`bdtrack.tracking.proposals`) or ``tiles`` (the network on every tile of the frame; the
+            default before session 14). Chosen on the long val split: AUC 27.6 against 22.3, 156 against 276
+            ms a frame (docs/results.md, session 14) [departure].
         redetect_proposals: Search crops of one ``proposals`` search.
     """
 
@@ -290,7 +292,7 @@ class TrackConfig:
     redetect_growth: float = 1.5
     redetect_grow_frames: int = 3
     redetect_max_tiles: int = 24
-    redetect_search: str = "tiles"
+    redetect_search: str = "proposals"
     redetect_proposals: int = 3
 
     def __post_init__(self) -> None:

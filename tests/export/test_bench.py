@@ -200,18 +200,23 @@ def test_rows_say_how_often_redetection_ran_and_time_one_whole_frame_search(tmp_
         return run_bench(net, cfg)
 
     # Always lost (every score is below 1): every timed frame re-detects; never lost: none does.
-    lost, held = bench("lost_threshold=1.0", "uncertain_threshold=1.0"), bench("lost_threshold=0.0")
+    tiles = "redetect_search=tiles"
+    lost, held = bench("lost_threshold=1.0", "uncertain_threshold=1.0", tiles), bench("lost_threshold=0.0", tiles)
     assert lost["rows"][0]["redetect_share"] == 1.0 and held["rows"][0]["redetect_share"] == 0.0
     # The peak share is of one-pass frames: none here when every frame searched the whole frame.
     assert "peak_share" not in lost["rows"][0] and held["rows"][0]["peak_share"] > 0
-    assert lost["track_overrides"] == ["lost_threshold=1.0", "uncertain_threshold=1.0"]
+    assert lost["track_overrides"] == ["lost_threshold=1.0", "uncertain_threshold=1.0", tiles]
     # The clip's 64×48 target: search side ceil(4·sqrt(64·48)) = 222 px, tiles overlapping by a quarter
     # (stride 166.5) over 640×360: ceil(418 / 166.5) + 1 = 4 across, ceil(138 / 166.5) + 1 = 2 down.
     row = held["rows"][0]
-    assert row["whole_frame_tiles"] == 8 and row["whole_frame_search_ms"] > 0
+    assert row["whole_frame_tiles"] == 8 and row["whole_frame_kind"] == "tiles" and row["whole_frame_search_ms"] > 0
     table = format_table(lost)
     assert "(re-detection on 100% of frames)" in table and "torch fp32" in table.split("whole-frame search")[1]
-    assert "track overrides: lost_threshold=1.0 uncertain_threshold=1.0" in table
+    assert "(8 tiles)" in table
+    assert "track overrides: lost_threshold=1.0 uncertain_threshold=1.0 redetect_search=tiles" in table
+    # The default searches at the 3 appearance proposals.
+    (row,) = bench("lost_threshold=0.0")["rows"]
+    assert row["whole_frame_kind"] == "proposals" and row["whole_frame_tiles"] == 3
 
 
 def test_the_int8_peak_times_an_int8_matmul():

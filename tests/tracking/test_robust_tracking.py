@@ -189,7 +189,9 @@ def test_batched_tiles_equal_one_crop_at_a_time_under_dynamic_exits(net):
 
 def test_a_lost_track_stops_grows_its_search_then_searches_the_whole_frame(net):
     # Thresholds of 1: every frame is lost and no candidate resumes the track.
-    cfg = TrackConfig(lost_threshold=1.0, uncertain_threshold=1.0, redetect_grow_frames=2, min_context_side=0)
+    cfg = TrackConfig(
+        lost_threshold=1.0, uncertain_threshold=1.0, redetect_grow_frames=2, min_context_side=0, redetect_search="tiles"
+    )
     t = Tracker.from_net(net, cfg, backend="torch")
     runs, batches = [], []
     run, run_batch = t.engine.run, t.engine.run_batch

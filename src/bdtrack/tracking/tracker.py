@@ -10,7 +10,7 @@ back to the image and clipped (``clip_margin``).
 Every frame also gets a state: ``lost`` while the mean score of the last ``state_window`` frames is below
 ``lost_threshold``, ``uncertain`` when the frame's score is below ``uncertain_threshold``, else
 ``tracked``. With ``redetect=on`` a lost track stops moving and searches wider, then the whole frame
-(tiles of the search crop in one batch, or search crops at a few appearance proposals,
+(search crops at a few appearance proposals, the default, or tiles of the search crop, in one batch;
 ``redetect_search``), until a candidate reaches ``uncertain_threshold``.
 """
 
