@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 
@@ -138,6 +139,7 @@ _BLAS_FAMILIES = {
 }
 
 
+@functools.cache
 def blas_core() -> str:
     """The kernel NumPy's OpenBLAS picked for this CPU (threadpoolctl's ``architecture``), or why it is
     unknown. OpenBLAS chooses by CPU model, not by the instruction set alone: on the AMD EPYC of family 26

@@ -50,6 +50,14 @@ def cosine_response(features: torch.Tensor, kernel: torch.Tensor) -> torch.Tenso
     return num / energy.clamp_min(1e-12).sqrt()
 
 
+def peak_cells(iy: int, ix: int, kernel: torch.Tensor, offset: tuple[float, float]) -> tuple[float, float]:
+    """Where the target's centre lies, (y, x) in input cells, for a peak at output cell (iy, ix) of
+    :func:`cosine_response` with ``kernel`` and the kernel's ``offset`` from :func:`centre_kernel`."""
+    kh, kw = kernel.shape[-2:]
+    # The window centred on output cell (iy, ix) covers input cells iy − kh//2 … (padding kh//2).
+    return iy - kh // 2 + kh / 2.0 + offset[0], ix - kw // 2 + kw / 2.0 + offset[1]
+
+
 class _Projected(torch.nn.Module):
     """A distilled student as a feature map: its head's teacher-space channels, or its raw tokens."""
 
@@ -155,7 +163,6 @@ class CorrelationTracker:
             raise RuntimeError("CorrelationTracker.track() called before initialize()")
         image = to_rgb(frame, self.color, "frame")
         f, x0, y0, px = self._feature_map(image, self._box)
-        kh, kw = self._kernel.shape[-2:]
         response = cosine_response(f, self._kernel)[0, 0]
         rh, rw = response.shape
         windowed = response
@@ -165,9 +172,7 @@ class CorrelationTracker:
             windowed = response * torch.outer(wy, wx)
         idx = int(windowed.argmax())
         iy, ix = divmod(idx, rw)
-        # The window centred on output cell (iy, ix) covers input cells iy − kh//2 … (padding kh//2).
-        cy_cells = iy - kh // 2 + kh / 2.0 + self._offset[0]
-        cx_cells = ix - kw // 2 + kw / 2.0 + self._offset[1]
+        cy_cells, cx_cells = peak_cells(iy, ix, self._kernel, self._offset)
         cx = x0 + cx_cells * self.stride * px
         cy = y0 + cy_cells * self.stride * px
         w, h = float(self._box[2]), float(self._box[3])

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import torch
 
-from bdtrack.tracking.correlation import CorrelationTracker, centre_kernel, cosine_response
+from bdtrack.tracking.correlation import CorrelationTracker, centre_kernel, cosine_response, peak_cells
 
 STRIDE = 8
 CROP = 256
@@ -142,9 +142,7 @@ class AppearanceProposals:
             value = float(response[iy, ix])
             if not value > -1.5:  # every cell already taken by a better peak
                 break
-            # The window centred on output cell (iy, ix) covers input cells iy − kh//2 … (padding kh//2).
-            cy = (iy - kh // 2 + kh / 2.0 + self._offset[0]) * STRIDE * sy
-            cx = (ix - kw // 2 + kw / 2.0 + self._offset[1]) * STRIDE * sx
-            out.append((cx, cy, value))
+            cy_cells, cx_cells = peak_cells(iy, ix, self._kernel, self._offset)
+            out.append((cx_cells * STRIDE * sx, cy_cells * STRIDE * sy, value))
             response[max(0, iy - kh) : iy + kh + 1, max(0, ix - kw) : ix + kw + 1] = -2.0
         return out

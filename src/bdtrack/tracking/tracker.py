@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -34,6 +35,9 @@ from bdtrack.tracking.backend import BackendChoice, build_engine
 from bdtrack.tracking.engine import Engine, EngineOutput
 from bdtrack.tracking.engines_export import EXPORTED
 from bdtrack.tracking.frames import check_box, to_rgb
+
+if TYPE_CHECKING:  # imported on first use: it loads the ImageNet CNN
+    from bdtrack.tracking.proposals import AppearanceProposals
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +120,7 @@ class Tracker:
         self._anchor: np.ndarray | None = None  # the box of the last tracked frame
         self._lost_frames = 0
         # Whole-frame proposals (redetect_search=proposals), built on the first initialize.
-        self._proposals = None
+        self._proposals: AppearanceProposals | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -177,7 +181,7 @@ class Tracker:
         return None if self._box is None else tuple(float(v) for v in self._box)
 
     @property
-    def proposals(self):
+    def proposals(self) -> AppearanceProposals | None:
         """The whole-frame appearance proposals (:class:`bdtrack.tracking.proposals.AppearanceProposals`)
         when ``redetect_search=proposals`` and a track has started; else None (whole-frame searches tile)."""
         return self._proposals
