@@ -30,6 +30,12 @@ PRECISIONS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 def compile_config(precision: str = "fp32", threads: int | None = None) -> dict[str, Any]:
     """OpenVINO CPU properties for batch-1 tracking: latency hint, one stream, ``threads`` threads.
 
+    With fewer threads than the machine has cores, OpenVINO's CPU pinning is turned off. Pinned, every
+    process that asks for one thread binds its inference thread to the same first core: two ``--threads 1``
+    jobs side by side then share one core and each runs at half speed, while the other cores idle
+    (measured on the 2-core EPYC 26/2, docs/results.md, session 15). A process alone runs as fast either
+    way.
+
     Args:
         precision: ``fp32``, ``bf16`` (bf16 runs matmuls and convolutions on AMX/AVX512-bf16 where the
             CPU has them; OpenVINO falls back to fp32 where it has not: :func:`cpu_bf16`) or ``int8`` (for
@@ -45,6 +51,8 @@ def compile_config(precision: str = "fp32", threads: int | None = None) -> dict[
     }
     if threads:
         conf["INFERENCE_NUM_THREADS"] = int(threads)
+        if int(threads) < (os.cpu_count() or 1):
+            conf["ENABLE_CPU_PINNING"] = False
     return conf
 
 
