@@ -1,6 +1,12 @@
 """Tracker variants on a benchmark in the UAV123 layout: AUC, box area ratio, lost-state precision/recall,
 re-appearances recovered, and a calibration of the state thresholds.
 
+``lost_precision`` / ``lost_recall`` score the ``lost`` state the tracker reported on each frame against
+IoU < 0.1 (or no target). ``score_rule_*`` score the rule the calibration fits instead (the mean score of
+the last ``state_window`` frames below ``lost_threshold``, recomputed from the reported scores): while a
+lost track re-detects, its reported scores are the candidates', so the rule and the state differ there.
+Before session 15 only the rule was reported, under the state's name.
+
     python benchmarks/robust_tracking.py ROOT --variant one_pass --variant default \
         --variant 'k0.1:penalty_k=0.1,size_lr=0.3' [--sequences 8] [--calibrate default] [--json OUT] \
         [--threads 2]
@@ -26,7 +32,13 @@ import numpy as np
 from bdtrack.config import TrackConfig, apply_overrides, track_config
 from bdtrack.data.benchmarks.uav123 import load_uav123
 from bdtrack.data.sequence import Sequence
-from bdtrack.evaluation.calibration import calibrate_states, lost_precision_recall
+from bdtrack.evaluation.calibration import (
+    LOST_IOU,
+    calibrate_states,
+    lost_precision_recall,
+    precision_recall,
+    truly_below,
+)
 from bdtrack.evaluation.metrics import iou, score_sequence
 from bdtrack.models.checkpoint import load_model
 from bdtrack.tracking import Tracker
@@ -41,6 +53,14 @@ def parse_variant(text: str, defaults: dict) -> tuple[str, TrackConfig]:
     base = TrackConfig.one_pass() if name.startswith("one_pass") else track_config(defaults)
     overrides = [item for item in rest.split(",") if item]
     return name, apply_overrides(TrackConfig, base, overrides)
+
+
+def state_precision_recall(states: list[list[str]], ious: list[np.ndarray]) -> tuple[float, float]:
+    """Precision and recall of the ``lost`` state the tracker reported, against IoU < 0.1 or no target
+    (first frames left out)."""
+    called = np.concatenate([np.asarray(s[1:]) == "lost" for s in states])
+    truth = np.concatenate([truly_below(i, LOST_IOU)[1:] for i in ious])
+    return precision_recall(called, truth)
 
 
 def reappearances(gt: np.ndarray, min_gap: int = 5) -> list[int]:
@@ -129,7 +149,8 @@ def main() -> None:
     report = {}
     for name, cfg in variants:
         row = rows[name]
-        lost_p, lost_r = lost_precision_recall(row["scores"], row["ious"], cfg.lost_threshold, cfg.state_window)
+        lost_p, lost_r = state_precision_recall(row["states"], row["ious"])
+        score_p, score_r = lost_precision_recall(row["scores"], row["ious"], cfg.lost_threshold, cfg.state_window)
         report[name] = {
             "auc": float(np.mean(row["auc"])),
             "auc_foc_ov": float(np.mean(row["foc_ov"])) if row["foc_ov"] else None,
@@ -137,6 +158,8 @@ def main() -> None:
             "median_area_ratio": float(np.median(row["area"])) if row["area"] else None,
             "lost_precision": lost_p,
             "lost_recall": lost_r,
+            "score_rule_precision": score_p,
+            "score_rule_recall": score_r,
             "reappearances": len(row["recovered"]),
             "recovered_within_30": float(np.mean(row["recovered"])) if row["recovered"] else None,
             "ms_per_frame": 1000 * float(np.mean(row["seconds"])),
