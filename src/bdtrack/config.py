@@ -258,7 +258,7 @@ class TrackConfig:
             the box stays where it was, the search region grows by ``redetect_growth`` a frame for
             ``redetect_grow_frames`` frames, then the whole frame is searched (``redetect_search``), the
             crops batched through the network; the track resumes on a candidate that reaches
-            ``uncertain_threshold`` [departure].
+            ``redetect_threshold`` [departure].
         redetect_growth: Search side factor per lost frame while growing.
         redetect_grow_frames: Lost frames with a grown local search before whole-frame searches.
         redetect_max_tiles: Most tiles of one whole-frame search (larger tiles when more would be needed).
@@ -269,6 +269,9 @@ class TrackConfig:
             default before session 14). Chosen on the long val split: AUC 27.6 against 22.3, 156 against 276
             ms a frame (docs/results.md, session 14) [departure].
         redetect_proposals: Search crops of one ``proposals`` search.
+        redetect_threshold: The score a re-detection candidate must reach for the track to resume; None
+            (default): ``uncertain_threshold``. A re-detection crop is centred on a guess, not on the
+            target's last place, and the network scores a target there lower than in tracking.
     """
 
     template_factor: float = 2.0
@@ -294,6 +297,7 @@ class TrackConfig:
     redetect_max_tiles: int = 24
     redetect_search: str = "proposals"
     redetect_proposals: int = 3
+    redetect_threshold: float | None = None
 
     def __post_init__(self) -> None:
         _check_choice("track.crop_mode", self.crop_mode, ("ostrack", "exact"))
@@ -330,6 +334,8 @@ class TrackConfig:
                 f"redetect_proposals={self.redetect_proposals} must be at least 1, "
                 f"redetect_grow_frames={self.redetect_grow_frames} at least 0"
             )
+        if self.redetect_threshold is not None and not 0 <= self.redetect_threshold <= 1:
+            raise ConfigError(f"track.redetect_threshold={self.redetect_threshold} must lie in [0, 1] (or be null)")
         if not self.redetect_growth >= 1:
             raise ConfigError(f"track.redetect_growth={self.redetect_growth} must be at least 1")
 

@@ -208,6 +208,26 @@ def test_a_lost_track_stops_grows_its_search_then_searches_the_whole_frame(net):
     assert all(r.exit_layer in range(2, 7) for r in results)
 
 
+def test_redetect_threshold_decides_when_a_candidate_resumes_the_track(net):
+    # No frame is ever confident enough to be tracked (thresholds of 1), but a re-detection threshold of 0
+    # lets the first grown search's candidate resume the track, at that candidate's score.
+    base = {"lost_threshold": 1.0, "uncertain_threshold": 1.0, "min_context_side": 0, "redetect_search": "tiles"}
+    states = {}
+    for accept in (None, 0.0):
+        t = Tracker.from_net(net, TrackConfig(**base, redetect_threshold=accept), backend="torch")
+        t.initialize(_frame(), (40, 30, 20, 16))
+        results = [t.track(_frame(seed=i)) for i in range(1, 4)]
+        states[accept] = [r.state for r in results]
+        if accept == 0.0:
+            assert results[1].box != results[0].box  # the resumed track took the candidate's box
+    assert states[None] == ["lost", "lost", "lost"]
+    # Frame 1 loses the track, frame 2's grown search resumes it, frame 3's mean score is below 1 again.
+    assert states[0.0] == ["lost", "tracked", "lost"]
+    with pytest.raises(ConfigError, match=r"track.redetect_threshold=1.5 must lie in \[0, 1\]"):
+        TrackConfig(redetect_threshold=1.5)
+    assert apply_overrides(TrackConfig, TrackConfig(), ["redetect_threshold=0.45"]).redetect_threshold == 0.45
+
+
 def test_redetect_off_keeps_following_the_argmax(net):
     cfg = TrackConfig(lost_threshold=1.0, uncertain_threshold=1.0, redetect=False)
     t = Tracker.from_net(net, cfg, backend="torch")

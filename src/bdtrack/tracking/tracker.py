@@ -11,7 +11,7 @@ Every frame also gets a state: ``lost`` while the mean score of the last ``state
 ``lost_threshold``, ``uncertain`` when the frame's score is below ``uncertain_threshold``, else
 ``tracked``. With ``redetect=on`` a lost track stops moving and searches wider, then the whole frame
 (search crops at a few appearance proposals, the default, or tiles of the search crop, in one batch;
-``redetect_search``), until a candidate reaches ``uncertain_threshold``.
+``redetect_search``), until a candidate reaches ``redetect_threshold`` (by default ``uncertain_threshold``).
 """
 
 from __future__ import annotations
@@ -270,7 +270,8 @@ class Tracker:
                 best_box, best = box, cell
         layer = max(out.exit_layer for out in outs)
         self._hw = hw
-        if best_box is not None and best >= cfg.uncertain_threshold:
+        accept = cfg.uncertain_threshold if cfg.redetect_threshold is None else cfg.redetect_threshold
+        if best_box is not None and best >= accept:
             log.debug("re-detected after %d lost frames at %s (score %.3f)", self._lost_frames, best_box, best)
             self._box = self._anchor = best_box
             self._scores.clear()
