@@ -270,8 +270,8 @@ class TrackConfig:
             ms a frame (docs/results.md, session 14) [departure].
         redetect_proposals: Search crops of one ``proposals`` search.
         redetect_threshold: The score a re-detection candidate must reach for the track to resume; None
-            (default): ``uncertain_threshold``. A re-detection crop is centred on a guess, not on the
-            target's last place, and the network scores a target there lower than in tracking.
+            (default): ``uncertain_threshold``. For the bundle, 0.4, 0.5, 0.7 and 0.8 all scored below
+            the default 0.6 on the long val split (docs/results.md, session 15).
     """
 
     template_factor: float = 2.0
