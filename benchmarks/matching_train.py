@@ -147,7 +147,7 @@ def main() -> None:
             fs = stem((batch["search"] - mean) / std).float()
         t = targets(batch["search_box"], batch["template_box"], fs.shape[-1])
         head.train()
-        maps = head.inputs(fs, ft, batch["template_box"], t["ref"])
+        maps = head.inputs(fs, head.template_kernels(ft, batch["template_box"]), t["ref"])
         loss = losses(head(maps), t)
         for group in opt.param_groups:
             group["lr"] = lr_at(step)

@@ -37,7 +37,7 @@ from bdtrack.data.benchmarks.realclips import load_realclips
 from bdtrack.data.crops import warp_crop
 from bdtrack.evaluation.metrics import score_sequence, summarize
 from bdtrack.tracking import Tracker
-from bdtrack.tracking.correlation import CorrelationTracker, centre_kernel, cosine_response
+from bdtrack.tracking.correlation import CorrelationTracker, cell_centred, centre_kernel, cosine_response
 from bdtrack.tracking.engine import EngineOutput
 from bdtrack.tracking.frames import check_box, to_rgb
 
@@ -107,13 +107,7 @@ class PartsTracker(Tracker):
 
     def response(self, crop: np.ndarray) -> np.ndarray:
         """Cosine similarity of the kernel at every cell, each value at the kernel centre's cell."""
-        r = cosine_response(self.correlation.features_of(crop), self.kernel)
-        kh, kw = self.kernel.shape[-2:]
-        # An even kernel side puts the outputs on cell borders: the mean of two neighbours is the cell's.
-        if kh % 2 == 0:
-            r = 0.5 * (r[:, :, :-1] + r[:, :, 1:])
-        if kw % 2 == 0:
-            r = 0.5 * (r[:, :, :, :-1] + r[:, :, :, 1:])
+        r = cell_centred(cosine_response(self.correlation.features_of(crop), self.kernel), self.kernel)
         return r[0, 0].clamp_min(0).numpy()
 
     def parts(self, out: EngineOutput, search: np.ndarray) -> EngineOutput:

@@ -30,6 +30,8 @@ import torch
 from bdtrack.config import track_config
 from bdtrack.data.benchmarks.uav123 import load_uav123
 from bdtrack.data.crops import crop_window, warp_crop
+from bdtrack.evaluation.calibrate import roc_auc
+from bdtrack.evaluation.calibration import LOST_IOU, history_mean, precision_recall, truly_below
 from bdtrack.evaluation.metrics import iou
 from bdtrack.models.checkpoint import load_model
 from bdtrack.tracking import Tracker
@@ -70,44 +72,24 @@ def run(root: Path, out: Path, overrides: list[str]) -> None:
         print(seq.name, "done", flush=True)
 
 
-def _history(x: np.ndarray, w: int) -> np.ndarray:
-    c = np.cumsum(np.insert(x, 0, 0.0))
-    lo = np.maximum(0, np.arange(len(x)) - w + 1)
-    return (c[np.arange(len(x)) + 1] - c[lo]) / (np.arange(len(x)) + 1 - lo)
-
-
-def _roc_auc(truth: np.ndarray, value: np.ndarray) -> float:
-    """P(value of a true frame > value of a false one), ties half (the Mann-Whitney statistic)."""
-    order = np.argsort(value, kind="mergesort")
-    ranks = np.empty(len(value))
-    ranks[order] = np.arange(1, len(value) + 1)
-    for v in np.unique(value[np.diff(np.sort(value), prepend=np.nan) == 0]):  # average ranks of ties
-        ranks[value == v] = ranks[value == v].mean()
-    n1, n0 = truth.sum(), (~truth).sum()
-    return float((ranks[truth].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
-
-
 def cues(out: Path) -> None:
     data = [np.load(f) for f in sorted(out.glob("*.npz"))]
-    lost = np.concatenate([~(d["iou"][1:] >= 0.1) for d in data])
+    lost = np.concatenate([truly_below(d["iou"], LOST_IOU)[1:] for d in data])
     called = np.concatenate([d["states"][1:] == 2 for d in data])
     print(f"{len(data)} sequences, {len(lost)} frames, {lost.mean():.3f} of them lost")
-    hit = (lost & called).sum()
-    print(f"the reported lost state: precision {hit / max(called.sum(), 1):.2f}, recall {hit / lost.sum():.2f}")
+    p, r = precision_recall(called, lost)
+    print(f"the reported lost state: precision {p:.2f}, recall {r:.2f}")
     for w in (1, 5, 10):
-        s = np.concatenate([_history(d["scores"], w)[1:] for d in data])
-        v = np.concatenate([_history(d["verify"], w)[1:] for d in data])
+        s = np.concatenate([history_mean(d["scores"], w)[1:] for d in data])
+        v = np.concatenate([history_mean(d["verify"], w)[1:] for d in data])
         print(
-            f"mean of {w} frames, ROC AUC for lost: score {_roc_auc(lost, -s):.3f}, stem cue "
-            f"{_roc_auc(lost, -v):.3f}, product {_roc_auc(lost, -s * v):.3f}"
+            f"mean of {w} frames, ROC AUC for lost: score {roc_auc(-s, lost):.3f}, stem cue "
+            f"{roc_auc(-v, lost):.3f}, product {roc_auc(-s * v, lost):.3f}"
         )
         for name, c in (("score", s), ("stem cue", v)):
-            best = max(
-                (min(p, r), t, p, r)
-                for t in np.quantile(c, np.linspace(0.01, 0.99, 99))
-                for p, r in [((lost & (c < t)).sum() / max((c < t).sum(), 1), (lost & (c < t)).sum() / lost.sum())]
-            )
-            print(f"  {name} < {best[1]:.3f}: precision {best[2]:.2f}, recall {best[3]:.2f}")
+            rows = [(t, *precision_recall(c < t, lost)) for t in np.quantile(c, np.linspace(0.01, 0.99, 99))]
+            t, p, r = max(rows, key=lambda row: min(row[1], row[2]))
+            print(f"  {name} < {t:.3f}: precision {p:.2f}, recall {r:.2f}")
 
 
 def redetect(root: Path, out: Path) -> None:
@@ -126,7 +108,7 @@ def redetect(root: Path, out: Path) -> None:
         tracker = Tracker.from_net(net, net.track_defaults, threads=1)
         tracker.initialize(seq.frame(0), gt[0])
         cfg = tracker.config
-        accept = cfg.uncertain_threshold if cfg.redetect_threshold is None else cfg.redetect_threshold
+        accept = cfg.resume_threshold
         for i in rng.choice(frames, min(60, len(frames)), replace=False):
             image, g = to_rgb(seq.frame(int(i)), "bgr", "frame"), gt[i]
             tracker._anchor = g.copy()

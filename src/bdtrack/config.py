@@ -339,6 +339,11 @@ class TrackConfig:
         if not self.redetect_growth >= 1:
             raise ConfigError(f"track.redetect_growth={self.redetect_growth} must be at least 1")
 
+    @property
+    def resume_threshold(self) -> float:
+        """The score a re-detection candidate needs: ``redetect_threshold``, or ``uncertain_threshold``."""
+        return self.uncertain_threshold if self.redetect_threshold is None else self.redetect_threshold
+
     @classmethod
     def one_pass(cls, **changes: Any) -> TrackConfig:
         """The paper's one-pass tracker (argmax update, OSTrack's 10 px clip, no context floor, no

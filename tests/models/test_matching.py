@@ -53,7 +53,7 @@ def test_head_inputs_and_outputs():
     search, template = torch.randn(2, 8, 32, 32), torch.randn(2, 8, 16, 16)
     boxes = torch.tensor([[0.25, 0.25, 0.5, 0.5], [0.3, 0.2, 0.4, 0.6]])
     ref = torch.tensor([[REF_CELLS, REF_CELLS], [2 * REF_CELLS, REF_CELLS / 2]])
-    maps = head.inputs(search, template, boxes, ref)
+    maps = head.inputs(search, head.template_kernels(template, boxes), ref)
     assert maps.shape == (2, 9 + 1 + 2, 32, 32)
     # The last two maps are the previous box's log size over the reference size, constant over the map.
     assert torch.allclose(maps[0, -2:], torch.zeros(2, 32, 32))
@@ -81,11 +81,7 @@ def test_the_scaled_kernel_matches_a_target_seen_larger():
 
 def test_head_has_one_kernel_map_per_scale():
     head = MatchingHead(parts=2, width=8, scales=(0.8, 1.0, 1.25))
-    maps = head.inputs(
-        torch.randn(1, 4, 32, 32),
-        torch.randn(1, 4, 16, 16),
-        torch.tensor([[0.3, 0.3, 0.4, 0.4]]),
-        torch.tensor([[8.0, 8.0]]),
-    )
+    kernels = head.template_kernels(torch.randn(1, 4, 16, 16), torch.tensor([[0.3, 0.3, 0.4, 0.4]]))
+    maps = head.inputs(torch.randn(1, 4, 32, 32), kernels, torch.tensor([[8.0, 8.0]]))
     assert maps.shape == (1, 4 + 3 + 2, 32, 32)
     assert head.body[0].in_channels == 9

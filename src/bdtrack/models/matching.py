@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bdtrack.tracking.correlation import centre_kernel, cosine_response
+from bdtrack.tracking.correlation import cell_centred, centre_kernel, cosine_response
 
 REF_CELLS = 8.0  # a target's side in cells at the search factor 4 and a 256-px crop at stride 8
 
@@ -54,27 +54,23 @@ def part_maps(search: torch.Tensor, descriptors: torch.Tensor) -> torch.Tensor:
     return torch.einsum("bpc,bchw->bphw", descriptors, s)
 
 
-def kernel_map(
-    search: torch.Tensor, template: torch.Tensor, w_cells: float, h_cells: float, scale: float = 1.0
-) -> torch.Tensor:
-    """(1, 1, H, W): the whole-target kernel's cosine response, one value per search cell, at the cell
-    where the kernel's centre would put the target's centre (even kernel sides average two neighbours).
-
-    The template crop is centred on its target, so the kernel is the template map's centre cells. With
-    ``scale`` ≠ 1 the template map is first resized by that factor (bilinear): the kernel of the target
-    seen ``scale`` times larger.
-    """
+def scaled_kernel(template: torch.Tensor, w_cells: float, h_cells: float, scale: float = 1.0) -> torch.Tensor:
+    """The unit-norm whole-target kernel of a (1, C, h, w) template map centred on its target (its centre
+    cells, :func:`~bdtrack.tracking.correlation.centre_kernel`). With ``scale`` ≠ 1 the map is first
+    resized by that factor (bilinear): the kernel of the target seen ``scale`` times larger."""
     if scale != 1.0:
         template = F.interpolate(template, scale_factor=scale, mode="bilinear", align_corners=False)
         w_cells, h_cells = w_cells * scale, h_cells * scale
-    kernel, _ = centre_kernel(template, w_cells, h_cells)
-    r = cosine_response(search, kernel)
-    kh, kw = kernel.shape[-2:]
-    if kh % 2 == 0:
-        r = 0.5 * (r[:, :, :-1] + r[:, :, 1:])
-    if kw % 2 == 0:
-        r = 0.5 * (r[:, :, :, :-1] + r[:, :, :, 1:])
-    return r
+    return centre_kernel(template, w_cells, h_cells)[0]
+
+
+def kernel_map(
+    search: torch.Tensor, template: torch.Tensor, w_cells: float, h_cells: float, scale: float = 1.0
+) -> torch.Tensor:
+    """(1, 1, H, W): the whole-target kernel's (:func:`scaled_kernel`) cosine response, one value per search
+    cell, at the cell where the kernel's centre would put the target's centre."""
+    kernel = scaled_kernel(template, w_cells, h_cells, scale)
+    return cell_centred(cosine_response(search, kernel), kernel)
 
 
 class MatchingHead(nn.Module):
@@ -107,38 +103,45 @@ class MatchingHead(nn.Module):
         nn.init.zeros_(self.size.weight)
         nn.init.zeros_(self.size.bias)
 
+    def template_kernels(
+        self, template: torch.Tensor, template_boxes: torch.Tensor
+    ) -> tuple[torch.Tensor, list[list[torch.Tensor]]]:
+        """What the template gives every search: the (B, parts², C) part descriptors and, per sample, the
+        whole-target kernel at each of :attr:`scales`.
+
+        Args:
+            template: (B, C, h, w) template features, the crop centred on its box.
+            template_boxes: (B, 4) normalised template boxes (their size gives the kernel's).
+        """
+        th, tw = template.shape[-2:]
+        kernels = [
+            [scaled_kernel(template[i : i + 1], float(box[2]) * tw, float(box[3]) * th, scale) for scale in self.scales]
+            for i, box in enumerate(template_boxes)
+        ]
+        return part_descriptors(template, template_boxes, self.parts), kernels
+
     def inputs(
-        self, search: torch.Tensor, template: torch.Tensor, template_boxes: torch.Tensor, ref_cells: torch.Tensor
+        self,
+        search: torch.Tensor,
+        template_kernels: tuple[torch.Tensor, list[list[torch.Tensor]]],
+        ref_cells: torch.Tensor,
     ) -> torch.Tensor:
         """(B, parts² + len(scales) + 2, H, W) the head's input maps.
 
         Args:
             search: (B, C, H, W) search features.
-            template: (B, C, h, w) template features, the crop centred on its box.
-            template_boxes: (B, 4) normalised template boxes (their size gives the kernel's).
+            template_kernels: :meth:`template_kernels` of the templates.
             ref_cells: (B, 2) width and height of the previous box in search cells.
         """
-        b, _, h, w = search.shape
-        parts = part_maps(search, part_descriptors(template, template_boxes, self.parts))
-        th, tw = template.shape[-2:]
-        kernels = [
-            torch.cat(
-                [
-                    kernel_map(
-                        search[i : i + 1],
-                        template[i : i + 1],
-                        float(template_boxes[i, 2]) * tw,
-                        float(template_boxes[i, 3]) * th,
-                        scale,
-                    )
-                    for scale in self.scales
-                ],
-                dim=1,
-            )
-            for i in range(b)
+        _, _, h, w = search.shape
+        descriptors, kernels = template_kernels
+        parts = part_maps(search, descriptors)
+        whole = [
+            torch.cat([cell_centred(cosine_response(search[i : i + 1], k), k) for k in sample], dim=1)
+            for i, sample in enumerate(kernels)
         ]
         ref = torch.log(ref_cells / REF_CELLS)[:, :, None, None].expand(-1, -1, h, w)
-        return torch.cat([parts, torch.cat(kernels), ref.to(search.dtype)], dim=1)
+        return torch.cat([parts, torch.cat(whole), ref.to(search.dtype)], dim=1)
 
     def forward(self, maps: torch.Tensor) -> dict[str, torch.Tensor]:
         x = self.body(maps)

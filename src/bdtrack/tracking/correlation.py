@@ -50,6 +50,17 @@ def cosine_response(features: torch.Tensor, kernel: torch.Tensor) -> torch.Tenso
     return num / energy.clamp_min(1e-12).sqrt()
 
 
+def cell_centred(response: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
+    """:func:`cosine_response` of ``kernel`` with one value per input cell, at the cell where the kernel's
+    centre lies: an even kernel side puts the outputs on cell borders, so two neighbours are averaged."""
+    kh, kw = kernel.shape[-2:]
+    if kh % 2 == 0:
+        response = 0.5 * (response[:, :, :-1] + response[:, :, 1:])
+    if kw % 2 == 0:
+        response = 0.5 * (response[:, :, :, :-1] + response[:, :, :, 1:])
+    return response
+
+
 def peak_cells(iy: int, ix: int, kernel: torch.Tensor, offset: tuple[float, float]) -> tuple[float, float]:
     """Where the target's centre lies, (y, x) in input cells, for a peak at output cell (iy, ix) of
     :func:`cosine_response` with ``kernel`` and the kernel's ``offset`` from :func:`centre_kernel`."""

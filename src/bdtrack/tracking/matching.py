@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from bdtrack.data.crops import clip_box, crop_window, warp_crop
-from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
 from bdtrack.models.matching import MatchingHead
+from bdtrack.tracking.correlation import CorrelationTracker
 from bdtrack.tracking.frames import check_box, to_rgb
 from bdtrack.tracking.tracker import TrackResult
 
@@ -63,47 +63,39 @@ class MatchingTracker:
             raise ValueError(f"size_lr={size_lr} must not be negative")
         self.head = load_head(weights)
         self.window_influence, self.size_lr, self.offset, self.color = window_influence, size_lr, bool(offset), color
-        self.features = EfficientNetLiteFeatures(stride=STRIDE)
-        self.features.load_lite0()
-        self.features.eval().requires_grad_(False)
-        self._mean = torch.tensor(LITE_MEAN).view(1, 3, 1, 1)
-        self._std = torch.tensor(LITE_STD).view(1, 3, 1, 1)
+        # The correlation baseline's stride-8 extractor (weights, normalisation), used for its features only.
+        self._features = CorrelationTracker(SEARCH_FACTOR, SEARCH_SIZE, STRIDE, hann=False, color="rgb")
         n = SEARCH_SIZE // STRIDE
         hann = torch.hann_window(n + 2, periodic=False)[1:-1]
         self._window = torch.outer(hann, hann)
-        self._template: torch.Tensor | None = None
-        self._template_box: torch.Tensor | None = None
+        self._kernels: tuple[torch.Tensor, list[list[torch.Tensor]]] | None = None
         self._box: np.ndarray | None = None
-
-    def _features(self, crop: np.ndarray) -> torch.Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1)[None].float() / 255.0
-        with torch.no_grad():
-            return self.features((x - self._mean) / self._std)
 
     def initialize(self, frame: np.ndarray, box: object) -> None:
         """Starts a track on ``frame`` (uint8) with ``box`` = (x, y, w, h)."""
         image = to_rgb(frame, self.color, "init frame")
         init = check_box(box, image.shape[:2], "init box")
         win = crop_window(init, TEMPLATE_FACTOR, TEMPLATE_SIZE, mode="exact")
-        self._template = self._features(warp_crop(image, win))
         x, y, w, h = init
-        self._template_box = torch.tensor(
+        box = torch.tensor(
             [[(x - win.x0) / win.side, (y - win.y0) / win.side, w / win.side, h / win.side]], dtype=torch.float32
         )
+        with torch.no_grad():
+            self._kernels = self.head.template_kernels(self._features.features_of(warp_crop(image, win)), box)
         self._box = init.copy()
 
     def track(self, frame: np.ndarray) -> TrackResult:
         """The box in the next frame."""
-        if self._template is None or self._box is None:
+        if self._kernels is None or self._box is None:
             raise RuntimeError("MatchingTracker.track() called before initialize()")
         image = to_rgb(frame, self.color, "frame")
         prev = self._box
         win = crop_window(prev, SEARCH_FACTOR, SEARCH_SIZE, mode="exact")
-        search = self._features(warp_crop(image, win))
+        search = self._features.features_of(warp_crop(image, win))
         cell = win.side / (SEARCH_SIZE // STRIDE)  # image pixels per search cell
         ref = torch.tensor([[prev[2] / cell, prev[3] / cell]], dtype=torch.float32)
         with torch.no_grad():
-            out = self.head(self.head.inputs(search, self._template, self._template_box, ref))
+            out = self.head(self.head.inputs(search, self._kernels, ref))
         prob = torch.sigmoid(out["score"][0])
         wi = self.window_influence
         blended = (1 - wi) * prob + wi * self._window

@@ -270,8 +270,7 @@ class Tracker:
                 best_box, best = box, cell
         layer = max(out.exit_layer for out in outs)
         self._hw = hw
-        accept = cfg.uncertain_threshold if cfg.redetect_threshold is None else cfg.redetect_threshold
-        if best_box is not None and best >= accept:
+        if best_box is not None and best >= cfg.resume_threshold:
             log.debug("re-detected after %d lost frames at %s (score %.3f)", self._lost_frames, best_box, best)
             self._box = self._anchor = best_box
             self._scores.clear()
