@@ -22,7 +22,8 @@ def test_demo_tracks_the_real_clips(tmp_path, capsys):
     printed = capsys.readouterr().out
     real = [a for a in read_annotations() if a.name in picked.split(",")]
     assert len(real) == 2 and "real footage: 2 annotated targets" in printed
-    for row in ("| BDTrack (dynamic)", "| correlation baseline", "| OpenCV CSRT", "| OpenCV KCF", "| init box held"):
+    rows = ("| BDTrack (dynamic)", "| correlation baseline", "| online filter (DCF)", "| OpenCV CSRT", "| OpenCV KCF")
+    for row in (*rows, "| init box held"):
         assert row in printed
     for ann in real:
         boxes = read_boxes(out / "results" / "opencv_csrt" / f"{ann.name}.txt")

@@ -91,6 +91,8 @@ def tracker_spec(args: argparse.Namespace, threads: int):
 
     check_network_options(args)
     kind, name = parse_tracker(args.tracker)
+    if kind == "dcf":
+        return TrackerSpec(kind, name, threads=threads)  # OpenVINO's threads, when it computes the features
     if kind in ("opencv", "correlation", "static"):
         return TrackerSpec(kind, name)
     overrides = (f"exit_policy={args.exit_policy}", *args.override)

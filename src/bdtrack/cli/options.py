@@ -112,9 +112,10 @@ def exit_policy_value(text: str) -> str:
 
 
 def tracker_value(text: str) -> str:
-    """``bdtrack``, ``correlation`` (the training-free baseline), ``static`` (the init box held) or
+    """``bdtrack``, ``correlation`` (the training-free baseline), ``dcf`` (a filter learned online on the same
+    features), ``static`` (the init box held) or
     ``opencv:NAME`` (an OpenCV contrib tracker, :mod:`bdtrack.evaluation.peers`)."""
-    if text in ("bdtrack", "correlation", "static"):
+    if text in ("bdtrack", "correlation", "dcf", "static"):
         return text
     from bdtrack.evaluation.runner import parse_tracker
 
@@ -270,7 +271,8 @@ def add_tracker_argument(p: argparse.ArgumentParser) -> None:
         "--tracker",
         default="bdtrack",
         type=tracker_value,
-        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline), static (the init box "
+        help="bdtrack (default), correlation (the training-free ImageNet-feature baseline), dcf (a correlation "
+        "filter learned online on the same features, no tracking training), static (the init box "
         "on every frame: what no tracking scores) or opencv:NAME with NAME kcf, csrt, mil, mosse, medianflow, "
         "tld, boosting",
     )

@@ -73,8 +73,8 @@ def build(args: argparse.Namespace, threads: int):
     from bdtrack.tracking import Tracker
 
     kind, name = parse_tracker(args.tracker)
-    if kind in ("opencv", "correlation", "static"):
-        return build_tracker(TrackerSpec(kind, name, device=args.device))
+    if kind in ("opencv", "correlation", "dcf", "static"):
+        return build_tracker(TrackerSpec(kind, name, device=args.device, threads=threads))
     return Tracker.from_weights(
         args.weights,
         model=args.model,

@@ -80,24 +80,26 @@ class TrackerSpec:
             return f"opencv-{self.name}"
         if self.kind == "correlation":
             return "correlation-lite0"
+        if self.kind == "dcf":
+            return "dcf-lite0"
         if self.kind == "static":
             return "static"
         return "bdtrack" if not self.weights else f"bdtrack-{Path(self.weights).stem}"
 
 
 def parse_tracker(text: str) -> tuple[str, str]:
-    """``bdtrack`` → (bdtrack, ""); ``opencv:csrt`` → (opencv, csrt); ``correlation`` and ``static`` alike."""
+    """``bdtrack`` → (bdtrack, ""); ``opencv:csrt`` → (opencv, csrt); ``correlation``, ``dcf`` and ``static`` alike."""
     from bdtrack.evaluation.peers import PEER_NAMES
 
     if text == "bdtrack":
         return "bdtrack", ""
-    if text in ("correlation", "static"):
+    if text in ("correlation", "dcf", "static"):
         return text, ""
     kind, _, name = text.partition(":")
     if kind == "opencv" and name.lower() in PEER_NAMES:
         return "opencv", name.lower()
     raise ValueError(
-        f"--tracker {text!r} is not bdtrack, correlation, static or opencv:NAME with NAME one of "
+        f"--tracker {text!r} is not bdtrack, correlation, dcf, static or opencv:NAME with NAME one of "
         f"{', '.join(PEER_NAMES)}"
     )
 
@@ -112,12 +114,16 @@ def build_tracker(spec: TrackerSpec):
         from bdtrack.tracking.correlation import CorrelationTracker
 
         return CorrelationTracker(device=spec.device if spec.device != "auto" else "cpu")
+    if spec.kind == "dcf":
+        from bdtrack.tracking.dcf import DCFTracker
+
+        return DCFTracker(device=spec.device if spec.device != "auto" else "cpu", threads=spec.threads)
     if spec.kind == "static":
         from bdtrack.evaluation.peers import StaticTracker
 
         return StaticTracker()
     if spec.kind != "bdtrack":
-        raise ValueError(f"tracker kind {spec.kind!r} is not bdtrack, correlation, static or opencv")
+        raise ValueError(f"tracker kind {spec.kind!r} is not bdtrack, correlation, dcf, static or opencv")
     from bdtrack.tracking import Tracker
 
     return Tracker.from_weights(

@@ -32,7 +32,7 @@ RUNTIMES = ("torch", "openvino")
 _CACHED_SHAPES = 4
 
 
-class _OpenVinoFeatures:
+class OpenVinoFeatures:
     """The stride-8 feature module in OpenVINO, one compiled graph per input shape (its ``same`` padding
     is fixed at conversion, so a graph serves one shape)."""
 
@@ -102,9 +102,9 @@ class AppearanceProposals:
         self._kernel: torch.Tensor | None = None
         self._offset = (0.0, 0.0)
         self.runtime = runtime
-        self._frame_features: _OpenVinoFeatures | None = None
+        self._frame_features: OpenVinoFeatures | None = None
         if runtime == "openvino":
-            self._frame_features = _OpenVinoFeatures(self._features.features, precision, threads)
+            self._frame_features = OpenVinoFeatures(self._features.features, precision, threads)
 
     def _whole_frame_features(self, small: np.ndarray) -> torch.Tensor:
         """(1, C, h/8, w/8) features of the resized RGB frame, in :attr:`runtime`."""
