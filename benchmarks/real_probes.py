@@ -1,4 +1,4 @@
-"""Three probes of the real-footage splits (``realclips``) that ``bdtrack eval`` does not give.
+"""Four probes of the real-footage splits (``realclips``) that ``bdtrack eval`` does not give.
 
 ``correlation``: the training-free correlation tracker at another feature stride and crop size (what
 resolution the stem's features allow without any training), or on the features of a DeiT-tiny distilled
@@ -18,10 +18,17 @@ cells), the correlation kernel's geometry for the offset, the previous size for 
 P@20 per variant (``bdtrack`` convention). The stem features are computed a second time in PyTorch, so
 the variants' speed means nothing.
 
+``headroom``: where a tracker's AUC is lost, position or size. Scores the true centres with the init
+box's size held (what a tracker that never measures size could reach), and each results folder given
+(``--results DIR``, as ``bdtrack eval`` writes them) with its centres kept and the true size put in (what
+that tracker would score with a perfect size estimate). Absent frames keep the last visible true centre
+and size.
+
     python benchmarks/real_probes.py correlation --root CACHE --split real --stride 16 --crop 128
     python benchmarks/real_probes.py correlation --root CACHE --split real --stride 16 --deit RUN/deit_tiny_lite0.pth
     python benchmarks/real_probes.py open-loop --root CACHE --split val --weights model.safetensors
     python benchmarks/real_probes.py components --root CACHE --split real --weights model.safetensors
+    python benchmarks/real_probes.py headroom --root CACHE --split real --results results/dcf --results results/csrt
 """
 
 from __future__ import annotations
@@ -170,9 +177,52 @@ def components(sequences, weights: str, only: list[int] | None = None) -> None:
         print(f"| {name} | {100 * s.auc:.1f} | {100 * s.precision_20:.1f} |", flush=True)
 
 
+def headroom(sequences, folders: list[str]) -> None:
+    """Prints AUC / P@20 of the true centres at the init size, and of each folder's centres at the true size."""
+    from pathlib import Path
+
+    from bdtrack.evaluation.results import find_result, read_result
+
+    def last_visible(seq) -> np.ndarray:
+        """(N, 4) true boxes, an absent or invalid frame holding the last visible one."""
+        held, last = seq.boxes.copy(), seq.boxes[0]
+        for i, box in enumerate(seq.boxes):
+            if seq.visible[i] and np.isfinite(box).all():
+                last = box
+            held[i] = last
+        return held
+
+    def row(name: str, boxes: list[np.ndarray]) -> None:
+        scores = [
+            score_sequence(b, s.boxes, absent=~s.visible, name=s.name) for b, s in zip(boxes, sequences, strict=True)
+        ]
+        s = summarize(scores)
+        print(f"| {name} | {100 * s.auc:.1f} | {100 * s.precision_20:.1f} |", flush=True)
+
+    print("| boxes | AUC | P@20 |\n|---|---:|---:|")
+    boxes = []
+    for seq in sequences:
+        truth = last_visible(seq)
+        centre = truth[:, :2] + truth[:, 2:] / 2
+        boxes.append(np.concatenate([centre - seq.boxes[0, 2:] / 2, np.tile(seq.boxes[0, 2:], (len(seq), 1))], 1))
+    row("true centre, init size held", boxes)
+    for folder in folders:
+        boxes = []
+        for seq in sequences:
+            path = find_result(Path(folder), seq.name)
+            if path is None:
+                raise SystemExit(f"--results {folder}: no result file for {seq.name}")
+            pred, truth = read_result(path), last_visible(seq)
+            if len(pred) != len(seq):
+                raise SystemExit(f"{path}: {len(pred)} boxes for the {len(seq)} frames of {seq.name}")
+            centre = pred[:, :2] + pred[:, 2:] / 2
+            boxes.append(np.concatenate([centre - truth[:, 2:] / 2, truth[:, 2:]], 1))
+        row(f"{folder}: its centre, true size", boxes)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("probe", choices=("correlation", "open-loop", "components"))
+    p.add_argument("probe", choices=("correlation", "open-loop", "components", "headroom"))
     p.add_argument("--root", required=True, help="realclips frame cache")
     p.add_argument("--split", default="real", help="realclips split (real, val, animation, all)")
     p.add_argument("--stride", type=int, default=8)
@@ -182,11 +232,14 @@ def main() -> int:
     p.add_argument("--deit", help="correlation: a distilled DeiT-tiny (bdtrack distill) in place of the CNN")
     p.add_argument("--deit-tokens", choices=("head", "raw"), default="head", help="correlation: its map or tokens")
     p.add_argument("--variants", help="components: comma-separated row numbers (0-based) to run")
+    p.add_argument("--results", action="append", default=[], help="headroom: a results folder (repeatable)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     sequences = load_realclips(args.root, args.split)
     if args.probe == "correlation":
         correlation(sequences, args.stride, args.crop, args.deit, args.deit_tokens)
+    elif args.probe == "headroom":
+        headroom(sequences, args.results)
     else:
         if not args.weights:
             p.error(f"{args.probe} needs --weights")
