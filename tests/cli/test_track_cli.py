@@ -264,17 +264,21 @@ def test_thread_defaults_leave_half_the_cores(monkeypatch, cores, workers, auto,
     assert resolve_threads(3, workers) == 3
 
 
-def test_track_with_an_opencv_tracker(tmp_path, capsys):
+@pytest.mark.parametrize("tracker", ["opencv:csrt", "correlation", "dcf"])
+def test_track_with_a_tracker_without_a_network(tmp_path, capsys, tracker):
     clip = tmp_path / "clip.mp4"
     _write_clip(clip, n=8)  # a red square moving 3 px per frame
-    boxes = tmp_path / "csrt.txt"
-    argv = ["track", str(clip), "--init", "30,40,21,21", "--tracker", "opencv:csrt", "--threads", "1"]
+    boxes = tmp_path / "boxes.txt"
+    argv = ["track", str(clip), "--init", "30,40,21,21", "--tracker", tracker, "--threads", "1"]
     assert main([*argv, "--boxes", str(boxes), "--no-progress"]) == 0
     rows = np.loadtxt(boxes, delimiter=",", usecols=range(4))
     assert rows.shape == (8, 4)
     assert abs(rows[-1, 0] - (30 + 3 * 7)) <= 3 and abs(rows[-1, 1] - 40) <= 3  # followed it
     out = capsys.readouterr().out
-    assert "tracked 8 frames" in out and "with opencv:csrt" in out and "mean blocks" not in out
+    assert "tracked 8 frames" in out and f"with {tracker}" in out and "mean blocks" not in out
+    # An init box outside the frame is named with where it came from.
+    assert main(["track", str(clip), "--init", "500,40,21,21", "--tracker", tracker, "--no-progress"]) == 1
+    assert "--init box on frame" in capsys.readouterr().err
 
 
 def test_a_track_box_file_that_is_not_one_names_the_line(tmp_path):

@@ -159,10 +159,10 @@ class CorrelationTracker:
         win = crop_window(box, self.search_factor, self.crop_size, mode="exact")
         return self.features_of(warp_crop(image, win)), win.x0, win.y0, win.side / self.crop_size
 
-    def initialize(self, frame: np.ndarray, box: object) -> None:
+    def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
         """Starts a track on ``frame`` (uint8) with ``box`` = (x, y, w, h)."""
         image = to_rgb(frame, self.color, "init frame")
-        init = check_box(box, image.shape[:2], "init box")
+        init = check_box(box, image.shape[:2], where)
         f, _, _, px = self._feature_map(image, init)
         cells = self.stride * px  # image pixels per feature cell
         self._kernel, self._offset = centre_kernel(f, init[2] / cells, init[3] / cells)

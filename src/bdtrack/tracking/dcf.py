@@ -224,10 +224,10 @@ class DCFTracker:
             self._num = (1.0 - rate) * self._num + rate * num
             self._den = (1.0 - rate) * self._den + rate * den
 
-    def initialize(self, frame: np.ndarray, box: object) -> None:
+    def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
         """Starts a track on ``frame`` (uint8) with ``box`` = (x, y, w, h)."""
         image = to_rgb(frame, self.color, "init frame")
-        init = check_box(box, image.shape[:2], "init box")
+        init = check_box(box, image.shape[:2], where)
         self._num = self._den = None
         self._peak_mean = None
         spectra, _ = self._spectra(image, init, (1.0,))

@@ -71,10 +71,10 @@ class MatchingTracker:
         self._kernels: tuple[torch.Tensor, list[list[torch.Tensor]]] | None = None
         self._box: np.ndarray | None = None
 
-    def initialize(self, frame: np.ndarray, box: object) -> None:
+    def initialize(self, frame: np.ndarray, box: object, where: str = "init box") -> None:
         """Starts a track on ``frame`` (uint8) with ``box`` = (x, y, w, h)."""
         image = to_rgb(frame, self.color, "init frame")
-        init = check_box(box, image.shape[:2], "init box")
+        init = check_box(box, image.shape[:2], where)
         win = crop_window(init, TEMPLATE_FACTOR, TEMPLATE_SIZE, mode="exact")
         x, y, w, h = init
         box = torch.tensor(
