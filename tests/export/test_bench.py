@@ -71,6 +71,7 @@ def _tiny_bench(tmp_path, bf16):
         policies=("dynamic", "full"),
         sweep=True,
         opencv=("KCF",),
+        feature_peers=("dcf",),
         export_dir=str(tmp_path / "export"),
         peak_size=128,
         peak_repeats=2,
@@ -83,7 +84,12 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
     result = _tiny_bench(tmp_path, bf16="yes")
     names = [r["name"] for r in result["rows"]]
     assert names[:4] == ["torch fp32 dynamic", "torch fp32 full", "torch bf16 dynamic", "torch bf16 full"]
-    assert "openvino bf16 fixed:2" in names and names[-1] == "KCF"
+    assert "openvino bf16 fixed:2" in names and names[-2:] == [
+        "KCF",
+        "dcf (no tracking training, features in openvino)",
+    ]
+    dcf = result["rows"][-1]
+    assert dcf["track_ms"]["n"] == 4 and dcf["fps"] > 0 and "exit_mean" not in dcf
     rows = {r["name"]: r for r in result["rows"]}
     assert "no bf16 kernels" in rows["onnxruntime bf16 full"]["error"]
     ov = rows["openvino fp32 full"]
@@ -195,7 +201,7 @@ def test_rows_say_how_often_redetection_ran_and_time_one_whole_frame_search(tmp_
     def bench(*overrides):
         cfg = BenchConfig(
             frames=3, warmup=1, size=(360, 640), backends=("torch",), precisions=("fp32",), policies=("full",),
-            sweep=False, opencv=(), peak_size=64, peak_repeats=1, track_overrides=overrides,
+            sweep=False, opencv=(), feature_peers=(), peak_size=64, peak_repeats=1, track_overrides=overrides,
         )  # fmt: skip
         return run_bench(net, cfg)
 

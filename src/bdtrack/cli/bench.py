@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="speed of every backend x precision x exit policy on one clip, beside OpenCV KCF and CSRT",
         description="One run, one table: network ms and track() ms (median, p10-p90) and FPS for each "
         "backend, precision and exit policy on the same synthetic clip, the exit depths, OpenCV's KCF and "
-        "CSRT, and the machine's measured matmul peak. Timings on a shared machine vary between runs: "
+        "CSRT, the correlation baseline and the online filter (dcf), and the machine's measured matmul peak. Timings on a shared machine vary between runs: "
         "compare rows of one run.",
         examples=[
             "bdtrack bench",
@@ -86,6 +86,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_track_override_argument(p, "the timed trackers")
     p.add_argument("--no-sweep", action="store_true", help="skip the openvino fixed:k row of every exit depth")
     p.add_argument("--no-opencv", action="store_true", help="skip KCF and CSRT")
+    p.add_argument(
+        "--no-feature-peers",
+        action="store_true",
+        help="skip the trackers without tracking training on the ImageNet features (correlation, dcf)",
+    )
     add_export_dir_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--out", help="also write the JSON result to this file")
@@ -128,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
         policies=policies,
         sweep=not args.no_sweep,
         opencv=() if args.no_opencv else ("KCF", "CSRT"),
+        feature_peers=() if args.no_feature_peers else ("correlation", "dcf"),
         export_dir=args.export_dir,
         bf16=args.bf16,
         track_overrides=tuple(args.override),

@@ -6,7 +6,8 @@ For each configuration a :class:`~bdtrack.tracking.Tracker` runs a synthetic cli
 moving over a textured background, 1280×720 by default); per frame we time ``track()`` end to end and,
 inside it, the engine's ``run()`` (the network, with whatever conversion the engine does). The
 difference is the work around the network (crop, channel order, window, map-back). OpenCV's KCF and
-CSRT run the same clip in the same process. The machine's matmul peak (PyTorch and OpenVINO, fp32 and
+CSRT, and this package's two trackers without tracking training (the correlation baseline and the online
+filter), run the same clip in the same process. The machine's matmul peak (PyTorch and OpenVINO, fp32 and
 bf16) is measured in the same run, so that each row can say what share of it the network reaches.
 
 A runtime with no bf16 on this CPU has its bf16 rows and peak skipped, with the reason (``bf16="auto"``
@@ -448,6 +449,27 @@ def time_opencv(kind: str, clip: MovingTargetClip, warmup: int) -> Row:
     return row
 
 
+def time_feature_peer(kind: str, clip: MovingTargetClip, warmup: int, threads: int) -> Row:
+    """A tracker of this package without tracking training (``correlation`` or ``dcf``, on the ImageNet
+    EfficientNet-Lite0 features) on the clip: ``track()`` time per frame; ``threads`` are OpenVINO's when
+    the filter computes its features there."""
+    from bdtrack.evaluation.runner import TrackerSpec, build_tracker
+
+    tracker = build_tracker(TrackerSpec(kind, "", device="cpu", threads=threads))
+    runtime = getattr(tracker, "runtime", "torch")
+    row = Row(f"{kind} (no tracking training, features in {runtime})", runtime, "fp32", "-")
+    tracker.initialize(clip.frame(0), clip.box(0))
+    for i in range(1, len(clip)):
+        frame = clip.frame(i)
+        t0 = time.perf_counter()
+        result = tracker.track(frame)
+        dt = time.perf_counter() - t0
+        if i > warmup:
+            row.track_ms.append(dt * 1e3)
+            row.boxes.append(tuple(float(v) for v in result.box))
+    return row
+
+
 def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
     """IoU of two (x, y, w, h) boxes."""
     ax2, ay2, bx2, by2 = a[0] + a[2], a[1] + a[3], b[0] + b[2], b[1] + b[3]
@@ -477,6 +499,8 @@ class BenchConfig:
     policies: tuple[ExitPolicy | str, ...] = (ExitPolicy("dynamic"), ExitPolicy("full"))
     sweep: bool = True
     opencv: tuple[str, ...] = ("KCF", "CSRT")
+    # This package's trackers without tracking training (:func:`time_feature_peer`).
+    feature_peers: tuple[str, ...] = ("correlation", "dcf")
     export_dir: str | None = None
     peak_size: int = 2048
     peak_repeats: int = 12
@@ -572,6 +596,9 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
     for kind in cfg.opencv:
         say(kind)
         rows.append(time_opencv(kind, clip, cfg.warmup))
+    for kind in cfg.feature_peers:
+        say(kind)
+        rows.append(time_feature_peer(kind, clip, cfg.warmup, threads))
 
     # Agreement with PyTorch fp32 under the same policy, frame by frame along each tracker's own path.
     ref = {r.policy: r for r in rows if r.backend == "torch" and r.precision == "fp32" and not r.error and r.boxes}
