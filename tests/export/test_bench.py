@@ -71,7 +71,7 @@ def _tiny_bench(tmp_path, bf16):
         policies=("dynamic", "full"),
         sweep=True,
         opencv=("KCF",),
-        feature_peers=("dcf",),
+        feature_peers=("correlation", "dcf"),
         export_dir=str(tmp_path / "export"),
         peak_size=128,
         peak_repeats=2,
@@ -84,13 +84,15 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
     result = _tiny_bench(tmp_path, bf16="yes")
     names = [r["name"] for r in result["rows"]]
     assert names[:4] == ["torch fp32 dynamic", "torch fp32 full", "torch bf16 dynamic", "torch bf16 full"]
-    assert "openvino bf16 fixed:2" in names and names[-2:] == [
-        "KCF",
+    peers = ["KCF", "correlation (no tracking training, features in torch)"]
+    assert "openvino bf16 fixed:2" in names and names[-3:] == [
+        *peers,
         "dcf (no tracking training, features in openvino)",
     ]
     dcf = result["rows"][-1]
     assert dcf["track_ms"]["n"] == 4 and dcf["fps"] > 0 and "exit_mean" not in dcf
     rows = {r["name"]: r for r in result["rows"]}
+    assert "iou_vs_torch_fp32" not in rows["KCF"]  # the peers are not compared with one another
     assert "no bf16 kernels" in rows["onnxruntime bf16 full"]["error"]
     ov = rows["openvino fp32 full"]
     assert ov["track_ms"]["n"] == 4 and ov["exit_hist"] == {"6": 4} and ov["requests_per_frame"] == 1

@@ -457,7 +457,8 @@ def time_feature_peer(kind: str, clip: MovingTargetClip, warmup: int, threads: i
 
     tracker = build_tracker(TrackerSpec(kind, "", device="cpu", threads=threads))
     runtime = getattr(tracker, "runtime", "torch")
-    row = Row(f"{kind} (no tracking training, features in {runtime})", runtime, "fp32", "-")
+    # Not a backend row: a "torch" label would make it the reference of the agreement column.
+    row = Row(f"{kind} (no tracking training, features in {runtime})", "peer", "-", "-")
     tracker.initialize(clip.frame(0), clip.box(0))
     for i in range(1, len(clip)):
         frame = clip.frame(i)
