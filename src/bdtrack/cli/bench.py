@@ -35,8 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="speed of every backend x precision x exit policy on one clip, beside OpenCV KCF and CSRT",
         description="One run, one table: network ms and track() ms (median, p10-p90) and FPS for each "
         "backend, precision and exit policy on the same synthetic clip, the exit depths, OpenCV's KCF and "
-        "CSRT, the correlation baseline and the online filter (dcf), and the machine's measured matmul peak. Timings on a shared machine vary between runs: "
-        "compare rows of one run.",
+        "CSRT, the correlation baseline and the online filter (dcf), and the machine's measured matmul peak. "
+        "Timings on a shared machine vary between runs: compare rows of one run.",
         examples=[
             "bdtrack bench",
             "bdtrack bench --weights model.safetensors --backends openvino --precisions bf16 --threads 2 --json",
