@@ -15,7 +15,9 @@ place of grey values and HOG (as HCF and DeepSRDCF did with VGG layers). Per fra
   fraction of a cell by a parabola through its neighbours, moves the box; its crop's scale moves the size
   ``scale_lr`` of the way;
 - if the peak reaches ``update_threshold`` × the running mean of the peaks of updated frames, the features
-  ``X_l`` of a crop centred on the new box update the filter: ``A_l ← (1−η)·A_l + η·conj(G)·X_l``,
+  ``X_l`` of a crop centred on the new box update the filter (when the size was kept, the search crop's
+  spectrum shifted by a phase ramp so that the new centre is its centre: one feature pass saved, the same
+  scores on the val and real splits): ``A_l ← (1−η)·A_l + η·conj(G)·X_l``,
   ``B ← (1−η)·B + η·Σ_l |X_l|²`` (η = ``learning_rate``; ``G`` the FFT of a Gaussian label of width
   ``sigma_factor·sqrt(w·h)`` in cells). A frame that looks unlike the filter (an occluder) is not learned.
 
@@ -243,12 +245,12 @@ class DCFTracker:
         den = self._den + self.lam * self._den.mean()
         responses = torch.fft.ifft2((self._num.conj()[None] * spectra).sum(1) / den).real
         best = None
-        for factor, win, response in zip(self.scales, wins, responses, strict=True):
+        for s, (factor, win, response) in enumerate(zip(self.scales, wins, responses, strict=True)):
             y, x, peak = subcell_peak(response)
             weighted = peak if factor == 1.0 else peak * self.scale_penalty
             if best is None or weighted > best[0]:
-                best = (weighted, factor, win, y, x, peak)
-        _, factor, win, y, x, peak = best
+                best = (weighted, s, factor, win, y, x, peak)
+        _, s, factor, win, y, x, peak = best
         n = self.crop_size // STRIDE
         # The label peaks at cell n//2: the shift is from there, wrapped (the response is circular).
         dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
@@ -259,7 +261,13 @@ class DCFTracker:
         self._box = clip_box(np.array([cx - w / 2, cy - h / 2, w, h]), image.shape[:2], margin=min(w, h, 2.0))
         peak = peak if math.isfinite(peak) else 0.0
         if self.learning_rate > 0 and (self._peak_mean is None or peak >= self.update_threshold * self._peak_mean):
-            sample, _ = self._spectra(image, self._box, (1.0,))
-            self._learn(sample[0], self.learning_rate)
+            if factor == 1.0:
+                # The same crop's spectrum, shifted so that the new centre is the crop's (a phase ramp).
+                k = torch.fft.fftfreq(n, device=self.device)
+                ramp = torch.exp(2j * math.pi * (k[:, None] * dy + k[None, :] * dx)).to(spectra.dtype)
+                sample = spectra[s] * ramp
+            else:
+                sample = self._spectra(image, self._box, (1.0,))[0][0]
+            self._learn(sample, self.learning_rate)
             self._peak_mean = peak if self._peak_mean is None else 0.9 * self._peak_mean + 0.1 * peak
         return TrackResult(tuple(float(v) for v in self._box), min(1.0, max(0.0, peak)), 0)
