@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from bdtrack.evaluation.runner import TrackerSpec, build_tracker, parse_tracker
-from bdtrack.tracking.dcf import DCFTracker, auto_runtime, gaussian_label, subcell_peak
+from bdtrack.tracking.dcf import DCFTracker, auto_runtime, gaussian_label, shift_spectrum, subcell_peak
 
 skimage_data = pytest.importorskip("skimage.data")
 cv2 = pytest.importorskip("cv2")
@@ -73,6 +73,31 @@ def test_the_size_follows_a_zoom(photo):
         result = shrink.track(_warped(photo, 0.0, 0.0, zoom))
     area = result.box[2] * result.box[3] / (HEAD[2] * HEAD[3])
     assert 0.65 < math.sqrt(area) < 0.85, result.box
+
+
+def test_a_target_half_out_of_the_frame_keeps_its_size(photo):
+    # A 260 px wide window slides over the photo: the head (70 px wide) leaves by the left edge until 56 px of
+    # it are out, then comes back to where it started.
+    offsets = [*range(100, 227, 6), *range(226, 99, -6)]
+    tracker = DCFTracker(runtime="torch")
+    tracker.initialize(np.ascontiguousarray(photo[:, 100:360]), HEAD - [100, 0, 0, 0])
+    for off in offsets[1:]:
+        frame = np.ascontiguousarray(photo[:, off : off + 260])
+        x, y, w, h = tracker.track(frame).box
+        assert x >= 0 and x + w <= 260 and w >= 2  # the reported box lies in the frame
+    truth = HEAD - [offsets[-1], 0, 0, 0]
+    assert w == pytest.approx(70.0, abs=10.0) and h == pytest.approx(80.0, abs=10.0)  # not shrunk by the edge
+    assert math.hypot(x - truth[0], y - truth[1]) < 6.0
+
+
+def test_shift_spectrum_moves_the_content_to_the_centre():
+    x = torch.randn(3, 16, 16, dtype=torch.float64)
+    for dy, dx in [(2, 3), (-1, 5), (0, -7)]:
+        moved = torch.fft.ifft2(shift_spectrum(torch.fft.fft2(x), dy, dx)).real
+        assert torch.allclose(moved, torch.roll(x, (-dy, -dx), (1, 2)), atol=1e-9)
+    spectrum = torch.fft.fft2(x)
+    halves = shift_spectrum(shift_spectrum(spectrum, 0.5, -1.5), 0.5, -1.5)
+    assert torch.allclose(halves, shift_spectrum(spectrum, 1.0, -3.0), atol=1e-9)
 
 
 def test_an_occluded_frame_is_not_learned(photo):

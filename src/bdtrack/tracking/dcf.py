@@ -13,13 +13,15 @@ place of grey values and HOG (as HCF and DeepSRDCF did with VGG layers). Per fra
   channel l of its features and ``A_l``, ``B`` the filter's numerator and denominator;
 - the highest peak over the crops (every scale but 1 multiplied by ``scale_penalty``), refined to a
   fraction of a cell by a parabola through its neighbours, moves the box; its crop's scale moves the size
-  ``scale_lr`` of the way;
-- if the peak reaches ``update_threshold`` × the running mean of the peaks of updated frames, the features
-  ``X_l`` of a crop centred on the new box update the filter (when the size was kept, the search crop's
-  spectrum shifted by a phase ramp so that the new centre is its centre: one feature pass saved, the same
-  scores on the val and real splits): ``A_l ← (1−η)·A_l + η·conj(G)·X_l``,
-  ``B ← (1−η)·B + η·Σ_l |X_l|²`` (η = ``learning_rate``; ``G`` the FFT of a Gaussian label of width
-  ``sigma_factor·sqrt(w·h)`` in cells). A frame that looks unlike the filter (an occluder) is not learned.
+  ``scale_lr`` of the way. The tracker keeps the whole size and a centre inside the frame; only the box it
+  reports is clipped to the frame, so a target half out of view keeps its size for when it comes back;
+- if the peak reaches ``update_threshold`` × the mean peak of the updated frames (an exponential average,
+  weight 0.1 for the newest), the features ``X_l`` of a crop centred on the new box update the filter:
+  ``A_l ← (1−η)·A_l + η·conj(G)·X_l``, ``B ← (1−η)·B + η·Σ_l |X_l|²`` (η = ``learning_rate``; ``G`` the FFT
+  of a Gaussian label of width ``sigma_factor·sqrt(w·h)`` in cells). A frame that looks unlike the filter
+  (an occluder) is not learned. When the size was kept, the sample is the search crop's spectrum shifted
+  so that the new centre is its centre (:func:`shift_spectrum`): one feature pass saved, the same scores on
+  the val and real splits, 0.7 AUC less on the synthetic test split (docs/results.md, session 16).
 
 The first frame sets ``A`` and ``B`` alone. The frame's score is the peak, clamped to [0, 1]. Defaults were
 chosen on the real validation footage (``realclips --split val``; docs/results.md, session 16).
@@ -68,6 +70,17 @@ def subcell_peak(response: torch.Tensor) -> tuple[float, float, float]:
     return iy + dy, ix + dx, peak
 
 
+def shift_spectrum(spectrum: torch.Tensor, dy: float, dx: float) -> torch.Tensor:
+    """The 2-D spectrum (…, n, n) of the map whose content is moved by (−dy, −dx) cells, circularly: what
+    sits at cell (n//2 + dy, n//2 + dx) comes to cell (n//2, n//2). Fractions of a cell by the same phase
+    ramp (the shift theorem)."""
+    n_y, n_x = spectrum.shape[-2:]
+    ky = torch.fft.fftfreq(n_y, device=spectrum.device, dtype=torch.float64)
+    kx = torch.fft.fftfreq(n_x, device=spectrum.device, dtype=torch.float64)
+    ramp = torch.exp(2j * math.pi * (ky[:, None] * dy + kx[None, :] * dx))
+    return spectrum * ramp.to(spectrum.dtype)
+
+
 @functools.lru_cache(maxsize=4)
 def _openvino_features(precision: str, threads: int | None):
     """One OpenVINO feature module per (precision, threads) in a process: its graphs (one per crop batch
@@ -85,7 +98,11 @@ def auto_runtime(device: torch.device) -> str:
     ``torch`` (and ``onnxruntime``, which has no feature graph here) keeps OpenVINO out of the process."""
     import importlib.util
 
+    from bdtrack.tracking.backend import BACKENDS
+
     forced = os.environ.get("BDTRACK_BACKEND", "")
+    if forced and forced not in BACKENDS[1:]:
+        raise ValueError(f"BDTRACK_BACKEND={forced!r} (environment) is not one of {', '.join(BACKENDS[1:])}")
     if device.type != "cpu" or forced in ("torch", "onnxruntime"):
         return "torch"
     return "openvino" if forced == "openvino" or importlib.util.find_spec("openvino") is not None else "torch"
@@ -251,6 +268,9 @@ class DCFTracker:
             if best is None or weighted > best[0]:
                 best = (weighted, s, factor, win, y, x, peak)
         _, s, factor, win, y, x, peak = best
+        hw = image.shape[:2]
+        if not math.isfinite(peak):  # a broken response moves nothing and teaches nothing
+            return TrackResult(tuple(float(v) for v in clip_box(self._box, hw, margin=self._margin())), 0.0, 0)
         n = self.crop_size // STRIDE
         # The label peaks at cell n//2: the shift is from there, wrapped (the response is circular).
         dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
@@ -258,16 +278,21 @@ class DCFTracker:
         cx, cy = win.x0 + win.side / 2 + dx * cell, win.y0 + win.side / 2 + dy * cell
         size = 1.0 + self.scale_lr * (factor - 1.0)
         w, h = float(self._box[2]) * size, float(self._box[3]) * size
-        self._box = clip_box(np.array([cx - w / 2, cy - h / 2, w, h]), image.shape[:2], margin=min(w, h, 2.0))
-        peak = peak if math.isfinite(peak) else 0.0
+        # The state keeps the whole size and a centre inside the frame; only the reported box is clipped, so
+        # a target that leaves the frame in part keeps its size for when it comes back.
+        cx, cy = min(max(cx, 0.0), float(hw[1])), min(max(cy, 0.0), float(hw[0]))
+        self._box = np.array([cx - w / 2, cy - h / 2, w, h])
         if self.learning_rate > 0 and (self._peak_mean is None or peak >= self.update_threshold * self._peak_mean):
             if factor == 1.0:
-                # The same crop's spectrum, shifted so that the new centre is the crop's (a phase ramp).
-                k = torch.fft.fftfreq(n, device=self.device)
-                ramp = torch.exp(2j * math.pi * (k[:, None] * dy + k[None, :] * dx)).to(spectra.dtype)
-                sample = spectra[s] * ramp
+                # The same crop's spectrum, shifted so that the new centre is the crop's centre.
+                sample = shift_spectrum(spectra[s], dy, dx)
             else:
                 sample = self._spectra(image, self._box, (1.0,))[0][0]
             self._learn(sample, self.learning_rate)
             self._peak_mean = peak if self._peak_mean is None else 0.9 * self._peak_mean + 0.1 * peak
-        return TrackResult(tuple(float(v) for v in self._box), min(1.0, max(0.0, peak)), 0)
+        box = clip_box(self._box, hw, margin=self._margin())
+        return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, peak)), 0)
+
+    def _margin(self) -> float:
+        """``clip_box``'s margin: 2 px, or the box's side if smaller (tiny targets stay tiny)."""
+        return min(float(self._box[2]), float(self._box[3]), 2.0)
