@@ -40,7 +40,7 @@ class OpenVinoFeatures:
         from bdtrack.export import require
         from bdtrack.export.openvino import compile_config
 
-        self._ov = require("openvino", "redetect_search=proposals on OpenVINO")
+        self._ov = require("openvino", "the stem's features in OpenVINO (re-detection proposals, the dcf tracker)")
         self._module = module
         self._config = compile_config(precision, threads)
         self._core = self._ov.Core()
