@@ -66,13 +66,22 @@ def warp_matrix(win: CropWindow) -> np.ndarray:
     return np.array([[s, 0.0, -s * win.x0 + 0.5 * s - 0.5], [0.0, s, -s * win.y0 + 0.5 * s - 0.5]], dtype=np.float64)
 
 
-def warp_crop(image: np.ndarray, win: CropWindow, out: np.ndarray | None = None) -> np.ndarray:
-    """The window resized to ``out_size``², bilinear, zero outside the image; one ``cv2.warpAffine``.
+def warp_crop(
+    image: np.ndarray,
+    win: CropWindow,
+    out: np.ndarray | None = None,
+    border_mode: int = cv2.BORDER_CONSTANT,
+    border_value: tuple[float, ...] = (0, 0, 0, 0),
+) -> np.ndarray:
+    """The window resized to ``out_size``², bilinear, zero outside the image unless told; one
+    ``cv2.warpAffine``.
 
     Args:
         image: (H, W, C) uint8 image.
         win: The window.
         out: Optional preallocated (out_size, out_size, C) buffer to write into.
+        border_mode: OpenCV's border mode outside the image (``cv2.BORDER_CONSTANT``: ``border_value``).
+        border_value: The constant outside the image.
     """
     size = (win.out_size, win.out_size)
     return cv2.warpAffine(
@@ -81,8 +90,8 @@ def warp_crop(image: np.ndarray, win: CropWindow, out: np.ndarray | None = None)
         size,
         dst=out,
         flags=cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=(0, 0, 0, 0),
+        borderMode=border_mode,
+        borderValue=border_value,
     )
 
 

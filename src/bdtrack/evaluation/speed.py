@@ -431,22 +431,26 @@ def time_cnn_stem(net: BDTrackNet, frames: int, warmup: int) -> Row:
     return row
 
 
-def time_opencv(kind: str, clip: MovingTargetClip, warmup: int) -> Row:
-    """OpenCV's KCF or CSRT on the clip: ``update()`` time per frame."""
-    row = Row(kind, "opencv", "-", "-")
-    factory = {"KCF": cv2.TrackerKCF.create, "CSRT": cv2.TrackerCSRT.create}[kind]
-    tracker = factory()
-    x, y, w, h = clip.box(0)
-    tracker.init(clip.frame(0), (int(x), int(y), int(w), int(h)))
+def _time_updates(row: Row, update: Callable[[np.ndarray], object], clip: MovingTargetClip, warmup: int) -> Row:
+    """Times ``update(frame)`` (which returns the box) on every frame after the first; fills ``row``."""
     for i in range(1, len(clip)):
         frame = clip.frame(i)
         t0 = time.perf_counter()
-        _, box = tracker.update(frame)
+        box = update(frame)
         dt = time.perf_counter() - t0
         if i > warmup:
             row.track_ms.append(dt * 1e3)
             row.boxes.append(tuple(float(v) for v in box))
     return row
+
+
+def time_opencv(kind: str, clip: MovingTargetClip, warmup: int) -> Row:
+    """OpenCV's KCF or CSRT on the clip: ``update()`` time per frame."""
+    factory = {"KCF": cv2.TrackerKCF.create, "CSRT": cv2.TrackerCSRT.create}[kind]
+    tracker = factory()
+    x, y, w, h = clip.box(0)
+    tracker.init(clip.frame(0), (int(x), int(y), int(w), int(h)))
+    return _time_updates(Row(kind, "opencv", "-", "-"), lambda frame: tracker.update(frame)[1], clip, warmup)
 
 
 def time_feature_peer(kind: str, clip: MovingTargetClip, warmup: int, threads: int) -> Row:
@@ -460,15 +464,7 @@ def time_feature_peer(kind: str, clip: MovingTargetClip, warmup: int, threads: i
     # Not a backend row: a "torch" label would make it the reference of the agreement column.
     row = Row(f"{kind} (no tracking training, features in {runtime})", "peer", "-", "-")
     tracker.initialize(clip.frame(0), clip.box(0))
-    for i in range(1, len(clip)):
-        frame = clip.frame(i)
-        t0 = time.perf_counter()
-        result = tracker.track(frame)
-        dt = time.perf_counter() - t0
-        if i > warmup:
-            row.track_ms.append(dt * 1e3)
-            row.boxes.append(tuple(float(v) for v in result.box))
-    return row
+    return _time_updates(row, lambda frame: tracker.track(frame).box, clip, warmup)
 
 
 def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:

@@ -38,7 +38,7 @@ import cv2
 import numpy as np
 import torch
 
-from bdtrack.data.crops import CropWindow, clip_box, crop_window, warp_matrix
+from bdtrack.data.crops import CropWindow, clip_box, crop_window, warp_crop
 from bdtrack.models.efficientnet import LITE_MEAN, LITE_STD, EfficientNetLiteFeatures
 from bdtrack.tracking.frames import check_box, to_rgb
 from bdtrack.tracking.tracker import TrackResult
@@ -81,15 +81,20 @@ def shift_spectrum(spectrum: torch.Tensor, dy: float, dx: float) -> torch.Tensor
     return spectrum * ramp.to(spectrum.dtype)
 
 
+def lite0_stride8() -> EfficientNetLiteFeatures:
+    """The frozen ImageNet EfficientNet-Lite0 stages to stride 8, in eval mode."""
+    cnn = EfficientNetLiteFeatures(stride=STRIDE)
+    cnn.load_lite0()
+    return cnn.eval().requires_grad_(False)
+
+
 @functools.lru_cache(maxsize=4)
 def _openvino_features(precision: str, threads: int | None):
     """One OpenVINO feature module per (precision, threads) in a process: its graphs (one per crop batch
     shape) are converted once, not once per track."""
     from bdtrack.tracking.proposals import OpenVinoFeatures
 
-    cnn = EfficientNetLiteFeatures(stride=STRIDE)
-    cnn.load_lite0()
-    return OpenVinoFeatures(cnn.eval().requires_grad_(False), precision, threads)
+    return OpenVinoFeatures(lite0_stride8(), precision, threads)
 
 
 def auto_runtime(device: torch.device) -> str:
@@ -183,9 +188,7 @@ class DCFTracker:
                 raise ValueError(f"DCFTracker: runtime='openvino' computes on the CPU; device={device!r} was asked for")
             self._openvino = _openvino_features(precision, threads)
         else:
-            cnn = EfficientNetLiteFeatures(stride=STRIDE)
-            cnn.load_lite0()
-            self.features = cnn.eval().to(self.device).requires_grad_(False)
+            self.features = lite0_stride8().to(self.device)
         self._mean = torch.tensor(LITE_MEAN, device=self.device).view(1, 3, 1, 1)
         self._std = torch.tensor(LITE_STD, device=self.device).view(1, 3, 1, 1)
         n = crop_size // STRIDE
@@ -205,19 +208,7 @@ class DCFTracker:
             mode = cv2.BORDER_REPLICATE
         elif self.border == "mean":
             value = cv2.mean(image)
-        return np.stack(
-            [
-                cv2.warpAffine(
-                    image,
-                    warp_matrix(w),
-                    (w.out_size, w.out_size),
-                    flags=cv2.INTER_LINEAR,
-                    borderMode=mode,
-                    borderValue=value,
-                )
-                for w in wins
-            ]
-        )
+        return np.stack([warp_crop(image, w, border_mode=mode, border_value=value) for w in wins])
 
     def _spectra(self, image: np.ndarray, box: np.ndarray, factors: Sequence[float]) -> tuple[torch.Tensor, list]:
         """(S, C, n, n) FFTs of the windowed, energy-normalised features of crops of side ``factor ×
