@@ -41,6 +41,22 @@ def test_follows_a_real_photo_moved_by_known_shifts(stride, cell):
         CorrelationTracker(stride=4)
 
 
+def test_a_target_half_out_of_the_frame_keeps_its_size():
+    # A 260 px wide window slides over the photo: the head (70 px wide) leaves by the left edge until 56 px of
+    # it are out, then comes back. The baseline's box keeps the init size whenever the head is whole again.
+    photo = cv2.cvtColor(skimage_data.astronaut(), cv2.COLOR_RGB2BGR)
+    head = np.array([170.0, 70.0, 70.0, 80.0])
+    offsets = [*range(100, 227, 6), *range(226, 99, -6)]
+    tracker = CorrelationTracker()
+    tracker.initialize(np.ascontiguousarray(photo[:, 100:360]), head - [100, 0, 0, 0])
+    for off in offsets[1:]:
+        x, y, w, h = tracker.track(np.ascontiguousarray(photo[:, off : off + 260])).box
+        assert x >= 0 and x + w <= 260  # the reported box lies in the frame
+    truth = head - [offsets[-1], 0, 0, 0]
+    assert (w, h) == pytest.approx((70.0, 80.0))  # not shrunk by the edge
+    assert np.hypot(x - truth[0], y - truth[1]) < 9.5  # within a cell
+
+
 def test_a_peer_of_eval():
     assert parse_tracker("correlation") == ("correlation", "")
     spec = TrackerSpec(kind="correlation")

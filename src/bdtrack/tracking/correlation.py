@@ -187,7 +187,11 @@ class CorrelationTracker:
         cx = x0 + cx_cells * self.stride * px
         cy = y0 + cy_cells * self.stride * px
         w, h = float(self._box[2]), float(self._box[3])
-        box = clip_box(np.array([cx - w / 2, cy - h / 2, w, h]), image.shape[:2], margin=min(w, h, 10.0))
-        self._box = box
+        # The state keeps the init size and a centre inside the frame; only the reported box is clipped. With
+        # the clipped box as the state, a target at the frame's edge shrank the box for good.
+        hw = image.shape[:2]
+        cx, cy = min(max(cx, 0.0), float(hw[1])), min(max(cy, 0.0), float(hw[0]))
+        self._box = np.array([cx - w / 2, cy - h / 2, w, h])
+        box = clip_box(self._box, hw, margin=min(w, h, 10.0))
         score = float(response[iy, ix])
         return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, score)) if math.isfinite(score) else 0.0, 0)
