@@ -17,11 +17,17 @@ Choose defaults on a train-seed folder (validation), never on the test split.
 Every variant runs with the same network (the bundled model unless --weights), in the ``auto`` backend with
 ``--threads`` threads (PyTorch's and the exported backend's). Frames are decoded as they are tracked, so a
 long sequence is never held in memory.
+
+``--tracker dcf`` runs the online filter (:class:`bdtrack.tracking.dcf.DCFTracker`) instead: a variant is
+NAME or NAME:key=value,... of its keyword arguments (``redetect=false``, ``lost_threshold=0.3``), and
+``--calibrate`` fits the state thresholds to its peak ratios (the peak over the running mean peak) in place of
+the network's scores.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import time
@@ -77,11 +83,20 @@ def reappearances(gt: np.ndarray, min_gap: int = 5) -> list[int]:
     return out
 
 
-def run_variant(net, config: TrackConfig, seq: Sequence, threads: int) -> dict:
+def parse_dcf_variant(text: str) -> tuple[str, dict]:
+    """NAME[:k=v,...] → (NAME, DCFTracker keyword arguments)."""
+    from bdtrack.tracking.dcf import dcf_options
+
+    name, _, rest = text.partition(":")
+    return name, dcf_options([i for i in rest.split(",") if i], f"variant {text!r}:")
+
+
+def run_variant(make, seq: Sequence) -> dict:
+    """Tracks ``seq`` with the tracker ``make()`` builds; the DCF's peak ratios beside the scores."""
     gt = seq.boxes
-    tracker = Tracker.from_net(net, config, threads=threads)
+    tracker = make()
     tracker.initialize(seq.frame(0), gt[0])
-    boxes, scores, states, seconds = [tuple(gt[0])], [1.0], ["tracked"], []
+    boxes, scores, ratios, states, seconds = [tuple(gt[0])], [1.0], [1.0], ["tracked"], []
     for i in range(1, len(seq)):
         frame = seq.frame(i)
         t0 = time.perf_counter()
@@ -89,8 +104,15 @@ def run_variant(net, config: TrackConfig, seq: Sequence, threads: int) -> dict:
         seconds.append(time.perf_counter() - t0)
         boxes.append(res.box)
         scores.append(res.score)
+        ratios.append(getattr(tracker, "peak_ratio", res.score))
         states.append(res.state)
-    return {"boxes": np.array(boxes), "scores": np.array(scores), "states": states, "seconds": seconds}
+    return {
+        "boxes": np.array(boxes),
+        "scores": np.array(scores),
+        "ratios": np.array(ratios),
+        "states": states,
+        "seconds": seconds,
+    }
 
 
 def main() -> None:
@@ -102,13 +124,24 @@ def main() -> None:
     p.add_argument("--calibrate", default=None, help="variant whose scores calibrate the state thresholds")
     p.add_argument("--json", default=None)
     p.add_argument("--threads", type=int, default=1, help="inference threads (default 1)")
+    p.add_argument("--tracker", choices=("bdtrack", "dcf"), default="bdtrack", help="the network or the filter")
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     import torch
 
     torch.set_num_threads(args.threads)
-    net = load_model(args.weights)
-    variants = [parse_variant(v, net.track_defaults) for v in args.variant]
+    if args.tracker == "dcf":
+        from bdtrack.tracking.dcf import DCFTracker
+
+        parsed = [parse_dcf_variant(v) for v in args.variant]
+        makers = {n: functools.partial(DCFTracker, threads=args.threads, **kw) for n, kw in parsed}
+        built = {n: make() for n, make in makers.items()}  # the lost rule each variant's state follows
+        rules = {n: (t.lost_threshold, t.state_window) for n, t in built.items()}
+    else:
+        net = load_model(args.weights)
+        variants = [parse_variant(v, net.track_defaults) for v in args.variant]
+        makers = {n: functools.partial(Tracker.from_net, net, cfg, threads=args.threads) for n, cfg in variants}
+        rules = {n: (cfg.lost_threshold, cfg.state_window) for n, cfg in variants}
     sequences: list[Sequence] = load_uav123(Path(args.root))
     if args.sequences:
         sequences = sequences[: args.sequences]
@@ -123,20 +156,20 @@ def main() -> None:
             "seconds": [],
             "foc_ov": [],
         }
-        for name, _ in variants
+        for name in makers
     }
     for seq in sequences:
         gt = seq.boxes
         back = reappearances(gt)
-        for name, cfg in variants:
-            r = run_variant(net, cfg, seq, args.threads)
+        for name in makers:
+            r = run_variant(makers[name], seq)
             row = rows[name]
             score = score_sequence(r["boxes"], gt, name=seq.name)
             row["auc"].append(score.auc)
             ious = iou(r["boxes"], gt)
             ious = np.where(np.isfinite(gt).all(axis=1), ious, np.nan)
             row["ious"].append(ious)
-            row["scores"].append(r["scores"])
+            row["scores"].append(r["ratios"] if args.tracker == "dcf" else r["scores"])
             row["states"].append(r["states"])
             ok = np.isfinite(gt).all(axis=1) & (ious > 0.1)
             area = (r["boxes"][:, 2] * r["boxes"][:, 3]) / np.maximum(gt[:, 2] * gt[:, 3], 1e-9)
@@ -147,10 +180,10 @@ def main() -> None:
                 row["foc_ov"].append(score.auc)
             log.info("%s %s AUC %.3f", seq.name, name, score.auc)
     report = {}
-    for name, cfg in variants:
+    for name, (lost_threshold, state_window) in rules.items():
         row = rows[name]
         lost_p, lost_r = state_precision_recall(row["states"], row["ious"])
-        score_p, score_r = lost_precision_recall(row["scores"], row["ious"], cfg.lost_threshold, cfg.state_window)
+        score_p, score_r = lost_precision_recall(row["scores"], row["ious"], lost_threshold, state_window)
         report[name] = {
             "auc": float(np.mean(row["auc"])),
             "auc_foc_ov": float(np.mean(row["foc_ov"])) if row["foc_ov"] else None,

@@ -113,6 +113,18 @@ def test_shared_flags_mean_the_same_in_every_command(flag):
             ["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "--precision", "bf16"],
             "--precision bf16 given, but --tracker opencv:kcf has no network",
         ),
+        (
+            ["eval", "--dataset", "uav123", "--tracker", "opencv:kcf", "-o", "redetect=false"],
+            "-o redetect=false given, but --tracker opencv:kcf has no options",
+        ),
+        (
+            ["eval", "--dataset", "uav123", "--tracker", "dcf", "-o", "window=2"],
+            "-o 'window=2': not KEY=VALUE with KEY an option of the dcf tracker (search_factor, ",
+        ),
+        (
+            ["eval", "--dataset", "uav123", "--tracker", "dcf", "-o", "state_window=two"],
+            "-o 'state_window=two': 'two' is not a int value",
+        ),
     ],
 )
 def test_usage_errors_found_after_parsing_exit_with_2_like_argparse(argv, message, capsys):

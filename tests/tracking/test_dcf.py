@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 import torch
 
 from bdtrack.evaluation.runner import TrackerSpec, build_tracker, parse_tracker
-from bdtrack.tracking.dcf import DCFTracker, auto_runtime, gaussian_label, shift_spectrum, subcell_peak
+from bdtrack.tracking.dcf import (
+    DCFTracker,
+    auto_runtime,
+    dcf_options,
+    gaussian_label,
+    shift_spectrum,
+    subcell_peak,
+)
 
 skimage_data = pytest.importorskip("skimage.data")
 cv2 = pytest.importorskip("cv2")
@@ -153,6 +161,10 @@ def test_auto_runtime_keeps_openvino_out_when_told(monkeypatch):
         ({"crop_size": 100}, "crop_size=100"),
         ({"border": "wrap"}, "border='wrap'"),
         ({"runtime": "cuda"}, "runtime='cuda'"),
+        ({"lost_threshold": 0.7, "uncertain_threshold": 0.6}, "lost_threshold=0.7"),
+        ({"state_window": 0}, "state_window=0"),
+        ({"redetect_every": 1.5}, "redetect_every=1.5"),
+        ({"max_side": 100}, "max_side=100 must be an integer of at least crop_size=256"),
     ],
 )
 def test_bad_options_are_named(kwargs, message):
@@ -173,3 +185,76 @@ def test_a_peer_of_eval(photo):
     assert isinstance(tracker, DCFTracker)
     tracker.initialize(photo, HEAD)
     assert tracker.track(photo).box == pytest.approx(tuple(HEAD), abs=1.0)
+
+
+def _scene(photo: np.ndarray, at: tuple[int, int] | None) -> np.ndarray:
+    """skimage's coffee photo (400 × 600) with the astronaut's head and shoulders (140 × 110 px) pasted at
+    ``at`` = (x, y), or nowhere."""
+    scene = cv2.cvtColor(skimage_data.coffee(), cv2.COLOR_RGB2BGR)
+    if at is not None:
+        x, y = at
+        scene[y : y + 140, x : x + 110] = photo[50:190, 150:260]
+    return scene
+
+
+def test_frame_response_finds_the_target_anywhere_in_the_frame(photo):
+    tracker = DCFTracker(runtime="torch")
+    tracker.initialize(_scene(photo, (40, 40)), HEAD - [110, 10, 0, 0])  # head at (60, 60)
+    rgb = cv2.cvtColor(_scene(photo, (420, 220)), cv2.COLOR_BGR2RGB)  # head at (440, 240)
+    response, px, pad = tracker.frame_response(rgb, (70.0, 80.0))
+    i, j = divmod(int(torch.nan_to_num(response, neginf=-1.0).argmax()), response.shape[1])
+    cx, cy = (j * 8 - pad) * px, (i * 8 - pad) * px
+    assert math.hypot(cx - 475.0, cy - 280.0) < 2 * 8 * px  # within two cells of the head's centre
+    # The value at a cell is the response at the centre of a crop centred there, as the tracker computes it.
+    box = np.array([cx - 35.0, cy - 40.0, 70.0, 80.0])
+    spectra, _ = tracker._spectra(rgb, box, (1.0,))
+    den = tracker._den + tracker.lam * tracker._den.mean()
+    crop = torch.fft.ifft2((tracker._num.conj() * spectra[0]).sum(0) / den).real
+    assert float(response[i, j]) == pytest.approx(float(crop[16, 16]), abs=0.05)
+
+
+def test_a_target_that_leaves_is_lost_and_found_again_elsewhere(photo):
+    tracker = DCFTracker(threads=1)
+    start = HEAD - [110, 10, 0, 0]  # the head at (60, 60) in the scene
+    tracker.initialize(_scene(photo, (40, 40)), start)
+    for _ in range(5):
+        assert tracker.track(_scene(photo, (40, 40))).state == "tracked"
+    states, boxes = [], []
+    for _ in range(15):  # the target is gone
+        result = tracker.track(_scene(photo, None))
+        states.append(result.state)
+        boxes.append(result.box)
+    assert states[-1] == "lost" and states.count("lost") >= 8, states
+    first = states.index("lost")
+    assert all(s == "lost" for s in states[first:]), states
+    assert all(b == boxes[first + 1] for b in boxes[first + 1 :])  # while lost the box is held
+    for _ in range(3):  # back, far from where it left
+        result = tracker.track(_scene(photo, (420, 220)))
+    assert result.state == "tracked", result
+    assert math.hypot(result.box[0] - 440.0, result.box[1] - 240.0) < 4.0, result.box
+    assert result.box[2:] == pytest.approx((70.0, 80.0), rel=0.15)
+
+
+def test_without_redetect_the_filter_is_never_lost(photo):
+    tracker = DCFTracker(threads=1, redetect=False)
+    tracker.initialize(_scene(photo, (40, 40)), HEAD - [110, 10, 0, 0])
+    for _ in range(3):  # the first tracked frames set the mean peak the ratios are taken against
+        tracker.track(_scene(photo, (40, 40)))
+    states = [tracker.track(_scene(photo, None)).state for _ in range(12)]
+    assert "lost" not in states and "uncertain" in states, states
+
+
+def test_dcf_options_read_each_value_as_its_default_type():
+    options = dcf_options(["redetect=off", "lost_threshold=0.3", "state_window=4", "scales=0.9/1/1.1", "border=zero"])
+    assert options == {
+        "redetect": False,
+        "lost_threshold": 0.3,
+        "state_window": 4,
+        "scales": (0.9, 1.0, 1.1),
+        "border": "zero",
+    }
+    assert DCFTracker(runtime="torch", **options).state_window == 4
+    with pytest.raises(ValueError, match=re.escape("cfg.yaml 'redetect=maybe': 'maybe' is not a true/false value")):
+        dcf_options(["redetect=maybe"], "cfg.yaml")
+    with pytest.raises(ValueError, match="'threads=2': not KEY=VALUE"):
+        dcf_options(["threads=2"])  # the caller's, not an option

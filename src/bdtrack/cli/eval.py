@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from bdtrack.cli.options import (
+    UsageError,
     add_backend_arguments,
     add_checkpoint_arguments,
     add_command,
@@ -92,8 +93,17 @@ def tracker_spec(args: argparse.Namespace, threads: int):
     check_network_options(args)
     kind, name = parse_tracker(args.tracker)
     if kind == "dcf":
-        return TrackerSpec(kind, name, threads=threads)  # OpenVINO's threads, when it computes the features
+        from bdtrack.tracking.dcf import dcf_options
+
+        try:
+            dcf_options(args.override)  # refused before any sequence runs
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        # OpenVINO's threads, when it computes the features; -o sets the filter's options.
+        return TrackerSpec(kind, name, track_overrides=tuple(args.override), threads=threads)
     if kind in ("opencv", "correlation", "static"):
+        if args.override:
+            raise UsageError(f"-o {' -o '.join(args.override)} given, but --tracker {args.tracker} has no options")
         return TrackerSpec(kind, name)
     overrides = (f"exit_policy={args.exit_policy}", *args.override)
     return TrackerSpec(

@@ -115,9 +115,10 @@ def build_tracker(spec: TrackerSpec):
 
         return CorrelationTracker(device=spec.device if spec.device != "auto" else "cpu")
     if spec.kind == "dcf":
-        from bdtrack.tracking.dcf import DCFTracker
+        from bdtrack.tracking.dcf import DCFTracker, dcf_options
 
-        return DCFTracker(device=spec.device if spec.device != "auto" else "cpu", threads=spec.threads)
+        options = dcf_options(spec.track_overrides, "the dcf tracker's -o")
+        return DCFTracker(device=spec.device if spec.device != "auto" else "cpu", threads=spec.threads, **options)
     if spec.kind == "static":
         from bdtrack.evaluation.peers import StaticTracker
 

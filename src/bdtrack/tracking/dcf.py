@@ -25,6 +25,14 @@ place of grey values and HOG (as HCF and DeepSRDCF did with VGG layers). Per fra
 
 The first frame sets ``A`` and ``B`` alone. The frame's score is the peak, clamped to [0, 1]. Defaults were
 chosen on the real validation footage (``realclips --split val``; docs/results.md, session 16).
+
+Target state and re-detection (``redetect``, on by default): each frame's *peak ratio* is its peak over the
+running mean peak (the first tracked frame sets that mean). A frame is ``uncertain`` below
+``uncertain_threshold``, and the track is ``lost`` while the mean ratio of the last ``state_window`` frames is
+below ``lost_threshold``. While lost, the box is held, nothing is learned, and every ``redetect_every``-th
+frame the whole frame is searched at the target's scale (:meth:`DCFTracker.frame_response`: the filter's
+response at every place as one FFT correlation); its best ``redetect_candidates`` peaks are checked in
+crops of their own, and the track resumes at the best one whose peak ratio reaches ``redetect_threshold``.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+from collections import deque
 from collections.abc import Sequence
 
 import cv2
@@ -113,6 +122,39 @@ def auto_runtime(device: torch.device) -> str:
     return "openvino" if forced == "openvino" or importlib.util.find_spec("openvino") is not None else "torch"
 
 
+def dcf_options(overrides: Sequence[str], source: str = "-o") -> dict:
+    """``key=value`` strings as :class:`DCFTracker` keyword arguments, each value read as its default's type
+    (``true``/``false``/``on``/``off`` for the switches; ``scales`` as ``0.95/1/1.05``); ``source`` names where
+    they came from in the errors. ``threads``, ``device`` and ``color`` are the caller's, not options."""
+    import inspect
+
+    defaults = {
+        k: v.default
+        for k, v in inspect.signature(DCFTracker).parameters.items()
+        if k not in ("threads", "device", "color")
+    }
+    out: dict = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or key not in defaults:
+            known = ", ".join(defaults)
+            raise ValueError(f"{source} {item!r}: not KEY=VALUE with KEY an option of the dcf tracker ({known})")
+        default = defaults[key]
+        try:
+            if isinstance(default, bool):
+                if value.lower() not in ("true", "false", "on", "off"):
+                    raise ValueError(value)
+                out[key] = value.lower() in ("true", "on")
+            elif isinstance(default, tuple):
+                out[key] = tuple(float(v) for v in value.split("/"))
+            else:
+                out[key] = type(default)(value)
+        except ValueError:
+            kind = "true/false" if isinstance(default, bool) else type(default).__name__
+            raise ValueError(f"{source} {item!r}: {value!r} is not a {kind} value") from None
+    return out
+
+
 class DCFTracker:
     """A correlation filter learned online on ImageNet EfficientNet-Lite0 features (stride 8).
 
@@ -132,6 +174,18 @@ class DCFTracker:
         threads: OpenVINO's threads (None: its default).
         color: Channel order of the frames: ``bgr`` (OpenCV) or ``rgb``.
         device: Torch device of the ``torch`` runtime.
+        lost_threshold: The target is ``lost`` while the mean peak ratio (the peak over the running mean
+            peak of the learned frames) of the last ``state_window`` frames is below this.
+        uncertain_threshold: A frame whose peak ratio is below this (and not lost) is ``uncertain``.
+        state_window: Frames of peak-ratio history behind the lost state.
+        redetect: While lost, hold the box, learn nothing and search the whole frame for the target
+            (:meth:`frame_response`); False: never lost, one local search a frame whatever happens.
+        redetect_threshold: The peak ratio a whole-frame candidate must reach, checked in a crop of its
+            own, for the track to resume.
+        redetect_every: Lost frames between whole-frame searches (1: every lost frame).
+        redetect_candidates: Peaks of one whole-frame search checked in a crop of their own.
+        max_side: Longest side of the frame rescaled for a whole-frame search (bounds its cost for small
+            targets in large frames; past it the target is smaller in cells than the filter's).
     """
 
     def __init__(
@@ -151,6 +205,14 @@ class DCFTracker:
         threads: int | None = None,
         color: str = "bgr",
         device: str | torch.device = "cpu",
+        lost_threshold: float = 0.4,
+        uncertain_threshold: float = 0.6,
+        state_window: int = 8,
+        redetect: bool = True,
+        redetect_threshold: float = 0.6,
+        redetect_every: int = 2,
+        redetect_candidates: int = 3,
+        max_side: int = 1024,
     ) -> None:
         values = {
             "search_factor": (search_factor, search_factor > 0),
@@ -160,10 +222,23 @@ class DCFTracker:
             "update_threshold": (update_threshold, update_threshold >= 0.0),
             "scale_penalty": (scale_penalty, 0.0 < scale_penalty <= 1.0),
             "scale_lr": (scale_lr, 0.0 <= scale_lr <= 1.0),
+            "lost_threshold": (lost_threshold, 0.0 <= lost_threshold <= uncertain_threshold),
+            "uncertain_threshold": (uncertain_threshold, uncertain_threshold >= lost_threshold),
+            "redetect_threshold": (redetect_threshold, redetect_threshold >= 0.0),
         }
         for name, (value, ok) in values.items():
             if not (ok and math.isfinite(value)):
                 raise ValueError(f"DCFTracker: {name}={value} is out of range")
+        counts = {
+            "state_window": state_window,
+            "redetect_every": redetect_every,
+            "redetect_candidates": redetect_candidates,
+        }
+        for name, value in counts.items():
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"DCFTracker: {name}={value!r} must be an integer of at least 1")
+        if not (isinstance(max_side, int) and max_side >= crop_size):
+            raise ValueError(f"DCFTracker: max_side={max_side!r} must be an integer of at least crop_size={crop_size}")
         if crop_size % STRIDE or crop_size < 64:
             raise ValueError(f"DCFTracker: crop_size={crop_size} must be a multiple of {STRIDE}, at least 64")
         scales = tuple(float(s) for s in scales)
@@ -181,6 +256,10 @@ class DCFTracker:
         self.scales, self.scale_penalty, self.scale_lr = scales, scale_penalty, scale_lr
         self.border, self.runtime, self.color = border, runtime, color
         self.device = torch.device(device)
+        self.lost_threshold, self.uncertain_threshold = lost_threshold, uncertain_threshold
+        self.state_window, self.redetect = state_window, bool(redetect)
+        self.redetect_threshold, self.redetect_every = redetect_threshold, redetect_every
+        self.redetect_candidates, self.max_side = redetect_candidates, max_side
         self.features: torch.nn.Module | None = None
         self._openvino = None
         if runtime == "openvino":
@@ -200,6 +279,9 @@ class DCFTracker:
         self._den: torch.Tensor | None = None
         self._peak_mean: float | None = None
         self._box: np.ndarray | None = None
+        self._ratios: deque[float] = deque(maxlen=state_window)
+        self._lost_frames = 0  # frames since the track was lost (0: not lost)
+        self.peak_ratio = 1.0  # the last frame's peak over the running mean peak
 
     def _crops(self, image: np.ndarray, wins: Sequence[CropWindow]) -> np.ndarray:
         """(S, out, out, 3): each window resized, bilinear, the outside filled as ``border`` says."""
@@ -214,16 +296,77 @@ class DCFTracker:
         """(S, C, n, n) FFTs of the windowed, energy-normalised features of crops of side ``factor ×
         search_factor·sqrt(w·h)`` around ``box``, and their windows."""
         wins = [crop_window(box, self.search_factor * f, self.crop_size, mode="exact") for f in factors]
-        crops = self._crops(image, wins)
-        x = torch.from_numpy(crops).to(self.device).permute(0, 3, 1, 2).float() / 255.0
-        x = (x - self._mean) / self._std
-        if self._openvino is not None:
-            f = self._openvino(x.contiguous())
-        else:
-            with torch.no_grad():
-                f = self.features(x)
+        f = self._features(self._crops(image, wins))
         f = f / f.pow(2).sum(1, keepdim=True).mean((2, 3), keepdim=True).clamp_min(1e-12).sqrt()
         return torch.fft.fft2(f * self._window), wins
+
+    def _features(self, crops: np.ndarray) -> torch.Tensor:
+        """(S, C, H/8, W/8) stride-8 features of (S, H, W, 3) RGB uint8 images."""
+        x = torch.from_numpy(np.ascontiguousarray(crops)).to(self.device).permute(0, 3, 1, 2).float() / 255.0
+        x = (x - self._mean) / self._std
+        if self._openvino is not None:
+            return self._openvino(x.contiguous())
+        with torch.no_grad():
+            return self.features(x)
+
+    def frame_response(self, image: np.ndarray, size: tuple[float, float]) -> tuple[torch.Tensor, float, int]:
+        """The filter's response at every place of a whole RGB frame, for a target of ``size`` = (w, h).
+
+        The frame is rescaled so that the target spans as many cells as in the tracker's crops (at most
+        ``max_side`` px long) and padded by half a crop of the frame's mean colour. The value at a cell is
+        the response at the centre of a crop centred there, computed as one convolution: the crop's Hann
+        window folds into the kernel, and each crop's energy normalisation is a sliding mean.
+
+        Returns:
+            (rows, cols) responses, the image px per resized px, and the padding in resized px: cell (i, j)
+            is a crop centred at image px ``((j·8 − pad) · px, (i·8 − pad) · px)``.
+        """
+        if self._num is None or self._den is None:
+            raise RuntimeError("DCFTracker.frame_response() called before initialize()")
+        n = self.crop_size // STRIDE
+        rate = self.crop_size / (self.search_factor * math.sqrt(size[0] * size[1]))
+        h, w = image.shape[:2]
+        rate = min(rate, self.max_side / max(h, w))
+        out_w, out_h = max(1, round(w * rate)), max(1, round(h * rate))
+        resized = cv2.resize(image, (out_w, out_h), interpolation=cv2.INTER_LINEAR if rate > 1 else cv2.INTER_AREA)
+        pad = self.crop_size // 2
+        bottom, right = pad + (-(out_h + 2 * pad)) % STRIDE, pad + (-(out_w + 2 * pad)) % STRIDE
+        value = cv2.mean(image) if self.border == "mean" else (0.0, 0.0, 0.0, 0.0)
+        mode = cv2.BORDER_REPLICATE if self.border == "replicate" else cv2.BORDER_CONSTANT
+        padded = cv2.copyMakeBorder(resized, pad, bottom, pad, right, mode, value=value)
+        f = self._features(padded[None])  # (1, C, H, W)
+        # The response at a crop's centre cell c0 = n//2: sum over cells q of w((c0 − q) mod n) · z(q), w the
+        # filter in space; the window multiplies z(q) before it.
+        spatial = torch.fft.ifft2(self._num.conj() / (self._den + self.lam * self._den.mean())).real
+        c0 = n // 2
+        index = (c0 - torch.arange(n, device=spatial.device)) % n
+        kernel = spatial[:, index][:, :, index] * self._window
+        # out(t) = Σ_q kernel(q)·f(t + q), as an FFT correlation (a 32 × 32 convolution costs ten times more);
+        # the valid outputs, t + q inside the map, are the top-left ones.
+        rows, cols = f.shape[-2:]
+        spectrum = torch.fft.rfft2(f[0].double()) * torch.fft.rfft2(kernel.double(), s=(rows, cols)).conj()
+        response = torch.fft.irfft2(spectrum.sum(0), s=(rows, cols))[: rows - n + 1, : cols - n + 1].to(f.dtype)
+        energy = torch.nn.functional.avg_pool2d(f.pow(2).sum(1, keepdim=True), n, stride=1)[0, 0]
+        response = response / energy.clamp_min(1e-12).sqrt()
+        # Output (i, j) is the crop whose top-left cell is (i, j): its centre cell is (i + c0, j + c0).
+        full = torch.full(f.shape[-2:], float("-inf"), dtype=response.dtype, device=response.device)
+        full[c0 : c0 + response.shape[0], c0 : c0 + response.shape[1]] = response
+        return full, 1.0 / rate, pad
+
+    def _candidates(self, image: np.ndarray) -> list[tuple[float, float]]:
+        """Image-px centres of the best ``redetect_candidates`` local maxima of :meth:`frame_response`."""
+        size = (float(self._box[2]), float(self._box[3]))
+        response, px, pad = self.frame_response(image, size)
+        peaks = torch.nn.functional.max_pool2d(response[None, None], 5, stride=1, padding=2)[0, 0]
+        flat = torch.where((response == peaks) & torch.isfinite(response), response, float("-inf")).flatten()
+        order = torch.argsort(flat, descending=True)[: self.redetect_candidates]
+        out = []
+        for index in order.tolist():
+            if not math.isfinite(float(flat[index])):
+                break
+            i, j = divmod(index, response.shape[1])
+            out.append(((j * STRIDE - pad) * px, (i * STRIDE - pad) * px))
+        return out
 
     def _learn(self, spectra: torch.Tensor, rate: float) -> None:
         num = self._label_fft.conj() * spectra
@@ -240,6 +383,9 @@ class DCFTracker:
         init = check_box(box, image.shape[:2], where)
         self._num = self._den = None
         self._peak_mean = None
+        self._ratios.clear()
+        self._lost_frames = 0
+        self.peak_ratio = 1.0
         spectra, _ = self._spectra(image, init, (1.0,))
         self._learn(spectra[0], 1.0)
         self._box = init.copy()
@@ -249,6 +395,8 @@ class DCFTracker:
         if self._num is None or self._den is None or self._box is None:
             raise RuntimeError("DCFTracker.track() called before initialize()")
         image = to_rgb(frame, self.color, "frame")
+        if self._lost_frames:
+            return self._redetect(image)
         spectra, wins = self._spectra(image, self._box, self.scales)
         den = self._den + self.lam * self._den.mean()
         responses = torch.fft.ifft2((self._num.conj()[None] * spectra).sum(1) / den).real
@@ -261,7 +409,9 @@ class DCFTracker:
         _, s, factor, win, y, x, peak = best
         hw = image.shape[:2]
         if not math.isfinite(peak):  # a broken response moves nothing and teaches nothing
-            return TrackResult(tuple(float(v) for v in clip_box(self._box, hw, margin=self._margin())), 0.0, 0)
+            self.peak_ratio = 0.0
+            box = clip_box(self._box, hw, margin=self._margin())
+            return TrackResult(tuple(float(v) for v in box), 0.0, 0, state=self._state(0.0))
         n = self.crop_size // STRIDE
         # The label peaks at cell n//2: the shift is from there, wrapped (the response is circular).
         dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
@@ -273,7 +423,11 @@ class DCFTracker:
         # a target that leaves the frame in part keeps its size for when it comes back.
         cx, cy = min(max(cx, 0.0), float(hw[1])), min(max(cy, 0.0), float(hw[0]))
         self._box = np.array([cx - w / 2, cy - h / 2, w, h])
-        if self.learning_rate > 0 and (self._peak_mean is None or peak >= self.update_threshold * self._peak_mean):
+        self.peak_ratio = 1.0 if self._peak_mean is None else peak / self._peak_mean
+        state = self._state(self.peak_ratio)
+        if state == "lost":  # nothing learned; the next frames search the whole frame
+            self._lost_frames = 1
+        elif self.learning_rate > 0 and (self._peak_mean is None or peak >= self.update_threshold * self._peak_mean):
             if factor == 1.0:
                 # The same crop's spectrum, shifted so that the new centre is the crop's centre.
                 sample = shift_spectrum(spectra[s], dy, dx)
@@ -282,7 +436,52 @@ class DCFTracker:
             self._learn(sample, self.learning_rate)
             self._peak_mean = peak if self._peak_mean is None else 0.9 * self._peak_mean + 0.1 * peak
         box = clip_box(self._box, hw, margin=self._margin())
-        return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, peak)), 0)
+        return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, peak)), 0, state=state)
+
+    def _state(self, ratio: float) -> str:
+        """This frame's state from its peak ratio and the recent ones (``lost`` only with ``redetect``)."""
+        self._ratios.append(ratio)
+        if self.redetect and sum(self._ratios) / len(self._ratios) < self.lost_threshold:
+            return "lost"
+        return "uncertain" if ratio < self.uncertain_threshold else "tracked"
+
+    def _redetect(self, image: np.ndarray) -> TrackResult:
+        """A lost frame: the box held, a whole-frame search every ``redetect_every`` frames, each candidate
+        checked in a crop of its own; the track resumes at the first whose peak ratio passes
+        ``redetect_threshold``."""
+        hw = image.shape[:2]
+        held = clip_box(self._box, hw, margin=self._margin())
+        searched = (self._lost_frames - 1) % self.redetect_every == 0
+        self._lost_frames += 1
+        best = (0.0, None)
+        if searched and self._peak_mean:
+            w, h = float(self._box[2]), float(self._box[3])
+            for cx, cy in self._candidates(image):
+                box = np.array([cx - w / 2, cy - h / 2, w, h])
+                spectra, wins = self._spectra(image, box, (1.0,))
+                den = self._den + self.lam * self._den.mean()
+                response = torch.fft.ifft2((self._num.conj() * spectra[0]).sum(0) / den).real
+                y, x, peak = subcell_peak(response)
+                if math.isfinite(peak) and peak > best[0]:
+                    n = self.crop_size // STRIDE
+                    dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
+                    cell = STRIDE * wins[0].side / self.crop_size
+                    centre = (cx + dx * cell, cy + dy * cell)
+                    best = (peak, centre)
+        peak, centre = best
+        self.peak_ratio = peak / self._peak_mean if self._peak_mean else 0.0
+        score = min(1.0, max(0.0, peak))
+        if centre is None or self.peak_ratio < self.redetect_threshold:
+            return TrackResult(tuple(float(v) for v in held), score, 0, state="lost")
+        w, h = float(self._box[2]), float(self._box[3])
+        cx, cy = min(max(centre[0], 0.0), float(hw[1])), min(max(centre[1], 0.0), float(hw[0]))
+        self._box = np.array([cx - w / 2, cy - h / 2, w, h])
+        self._lost_frames = 0
+        self._ratios.clear()
+        self._ratios.append(self.peak_ratio)
+        state = "uncertain" if self.peak_ratio < self.uncertain_threshold else "tracked"
+        box = clip_box(self._box, hw, margin=self._margin())
+        return TrackResult(tuple(float(v) for v in box), score, 0, state=state)
 
     def _margin(self) -> float:
         """``clip_box``'s margin: 2 px, or the box's side if smaller (tiny targets stay tiny)."""
