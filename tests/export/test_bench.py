@@ -91,6 +91,12 @@ def test_one_run_gives_one_table_with_every_row(tmp_path):
     ]
     dcf = result["rows"][-1]
     assert dcf["track_ms"]["n"] == 4 and dcf["fps"] > 0 and "exit_mean" not in dcf
+    # The filter's re-detection: one whole-frame search timed, and the share of frames it was lost on.
+    assert dcf["whole_frame_search_ms"] > 0 and 1 <= dcf["whole_frame_tiles"] <= 3
+    assert 0.0 <= dcf["redetect_share"] <= 1.0
+    assert "whole_frame_search_ms" not in result["rows"][-2]  # the correlation baseline never re-detects
+    searches = next(line for line in format_table(result).splitlines() if line.startswith("one whole-frame"))
+    assert f"dcf (no tracking training, features in openvino) {dcf['whole_frame_search_ms']:.1f} ms (" in searches
     rows = {r["name"]: r for r in result["rows"]}
     assert "iou_vs_torch_fp32" not in rows["KCF"]  # the peers are not compared with one another
     assert "no bf16 kernels" in rows["onnxruntime bf16 full"]["error"]

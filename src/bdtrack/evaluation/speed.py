@@ -464,7 +464,29 @@ def time_feature_peer(kind: str, clip: MovingTargetClip, warmup: int, threads: i
     # Not a backend row: a "torch" label would make it the reference of the agreement column.
     row = Row(f"{kind} (no tracking training, features in {runtime})", "peer", "-", "-")
     tracker.initialize(clip.frame(0), clip.box(0))
-    return _time_updates(row, lambda frame: tracker.track(frame).box, clip, warmup)
+    states: list[str] = []
+
+    def update(frame: np.ndarray) -> tuple[float, ...]:
+        result = tracker.track(frame)
+        states.append(result.state)
+        return result.box
+
+    _time_updates(row, update, clip, warmup)
+    if hasattr(tracker, "frame_candidates"):  # the filter's re-detection: one whole-frame search
+        row.searched = [s == "lost" for s in states[warmup:]]
+        row.extra["redetect_share"] = sum(row.searched) / max(len(row.track_ms), 1)
+        image = to_rgb(clip.frame(1), "bgr", "frame")
+        times = []
+        for _ in range(6):  # the first one warms up the frame's shape
+            t0 = time.perf_counter()
+            found = tracker.frame_candidates(image)
+            times.append((time.perf_counter() - t0) * 1e3)
+        row.extra.update(
+            whole_frame_search_ms=statistics.median(times[1:]),
+            whole_frame_tiles=len(found),
+            whole_frame_kind="candidates",
+        )
+    return row
 
 
 def box_iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
@@ -676,7 +698,8 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(
             "one whole-frame search of re-detection (its tiles or proposals' crops, one batch): "
             + "; ".join(
-                f"{r['backend']} {r['precision']} {r['whole_frame_search_ms']:.1f} ms "
+                f"{r['name'] if r['backend'] == 'peer' else r['backend'] + ' ' + r['precision']} "
+                f"{r['whole_frame_search_ms']:.1f} ms "
                 f"({r['whole_frame_tiles']} {r.get('whole_frame_kind', 'tiles')})"
                 for r in searches
             )

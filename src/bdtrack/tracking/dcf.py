@@ -353,8 +353,9 @@ class DCFTracker:
         full[c0 : c0 + response.shape[0], c0 : c0 + response.shape[1]] = response
         return full, 1.0 / rate, pad
 
-    def _candidates(self, image: np.ndarray) -> list[tuple[float, float]]:
-        """Image-px centres of the best ``redetect_candidates`` local maxima of :meth:`frame_response`."""
+    def frame_candidates(self, image: np.ndarray) -> list[tuple[float, float]]:
+        """Image-px centres of the best ``redetect_candidates`` local maxima of :meth:`frame_response` of an RGB
+        frame, for the tracked box's size: what one whole-frame search of re-detection checks."""
         size = (float(self._box[2]), float(self._box[3]))
         response, px, pad = self.frame_response(image, size)
         peaks = torch.nn.functional.max_pool2d(response[None, None], 5, stride=1, padding=2)[0, 0]
@@ -456,7 +457,7 @@ class DCFTracker:
         best = (0.0, None)
         if searched and self._peak_mean:
             w, h = float(self._box[2]), float(self._box[3])
-            for cx, cy in self._candidates(image):
+            for cx, cy in self.frame_candidates(image):
                 box = np.array([cx - w / 2, cy - h / 2, w, h])
                 spectra, wins = self._spectra(image, box, (1.0,))
                 den = self._den + self.lam * self._den.mean()
