@@ -123,7 +123,11 @@ def test_shared_flags_mean_the_same_in_every_command(flag):
         ),
         (
             ["eval", "--dataset", "uav123", "--tracker", "dcf", "-o", "state_window=two"],
-            "-o 'state_window=two': 'two' is not a int value",
+            "-o 'state_window=two': 'two' is not an integer",
+        ),
+        (
+            ["eval", "--dataset", "uav123", "--tracker", "dcf", "-o", "state_window=0"],
+            "-o: DCFTracker: state_window=0 must be an integer of at least 1",
         ),
     ],
 )

@@ -466,6 +466,21 @@ def test_run_benchmark_runs_one_shard_and_writes_its_record(tmp_path, bench):
     )
 
 
+def test_a_dcf_run_with_other_options_is_refused(tmp_path, bench):
+    from bdtrack.evaluation import run_benchmark
+    from bdtrack.tracking.dcf import dcf_option_strings
+
+    root, _ = bench
+    out = tmp_path / "res"
+    spec = TrackerSpec("dcf", "", track_overrides=dcf_option_strings({}), threads=1)
+    assert len(run_benchmark(uav123(root), spec, out, dataset="uav123", progress=False).summary.done) == 2
+    recorded = json.loads((out / "eval_setup.json").read_text())["tracker"]["track_overrides"]
+    assert "redetect=true" in recorded and "anchor=0.6" in recorded  # every option, defaults included
+    other = TrackerSpec("dcf", "", track_overrides=dcf_option_strings({"anchor": 0.2}), threads=1)
+    with pytest.raises(ValueError, match=r"holds a run of another setup \(tracker.track_overrides"):
+        run_benchmark(uav123(root), other, out, dataset="uav123", progress=False)
+
+
 def test_a_results_folder_of_another_setup_is_refused_and_kept(tmp_path, bench):
     from bdtrack.evaluation import run_benchmark
 

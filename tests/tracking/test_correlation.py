@@ -49,9 +49,11 @@ def test_a_target_half_out_of_the_frame_keeps_its_size():
     offsets = [*range(100, 227, 6), *range(226, 99, -6)]
     tracker = CorrelationTracker()
     tracker.initialize(np.ascontiguousarray(photo[:, 100:360]), head - [100, 0, 0, 0])
+    widths = []
     for off in offsets[1:]:
         x, y, w, h = tracker.track(np.ascontiguousarray(photo[:, off : off + 260])).box
-        assert x >= 0 and x + w <= 260  # the reported box lies in the frame
+        widths.append(w)
+    assert min(widths) < 60  # the reported box was clipped while the head was partly out
     truth = head - [offsets[-1], 0, 0, 0]
     assert (w, h) == pytest.approx((70.0, 80.0))  # not shrunk by the edge
     assert np.hypot(x - truth[0], y - truth[1]) < 9.5  # within a cell

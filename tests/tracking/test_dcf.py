@@ -13,6 +13,8 @@ from bdtrack.evaluation.runner import TrackerSpec, build_tracker, parse_tracker
 from bdtrack.tracking.dcf import (
     DCFTracker,
     auto_runtime,
+    dcf_defaults,
+    dcf_option_strings,
     dcf_options,
     gaussian_label,
     shift_spectrum,
@@ -197,28 +199,38 @@ def _scene(photo: np.ndarray, at: tuple[int, int] | None) -> np.ndarray:
     return scene
 
 
-def test_frame_response_finds_the_target_anywhere_in_the_frame(photo):
-    tracker = DCFTracker(runtime="torch")
+@pytest.mark.parametrize("crop_size", [256, 72])  # 32 and 9 cells: an even and an odd map
+def test_frame_response_finds_the_target_anywhere_in_the_frame(photo, crop_size):
+    tracker = DCFTracker(runtime="torch", crop_size=crop_size)
     tracker.initialize(_scene(photo, (40, 40)), HEAD - [110, 10, 0, 0])  # head at (60, 60)
-    rgb = cv2.cvtColor(_scene(photo, (420, 220)), cv2.COLOR_BGR2RGB)  # head at (440, 240)
+    rgb = cv2.cvtColor(_scene(photo, (420, 220)), cv2.COLOR_BGR2RGB)  # head at (440, 240), centre (475, 280)
+    tracker._box = np.array([440.0, 240.0, 70.0, 80.0])
+    (cx, cy), *_ = tracker.frame_candidates(rgb)
     response, px, pad = tracker.frame_response(rgb, (70.0, 80.0))
-    i, j = divmod(int(torch.nan_to_num(response, neginf=-1.0).argmax()), response.shape[1])
-    cx, cy = (j * 8 - pad) * px, (i * 8 - pad) * px
     assert math.hypot(cx - 475.0, cy - 280.0) < 2 * 8 * px  # within two cells of the head's centre
-    # The value at a cell is the response at the centre of a crop centred there, as the tracker computes it.
-    box = np.array([cx - 35.0, cy - 40.0, 70.0, 80.0])
-    spectra, _ = tracker._spectra(rgb, box, (1.0,))
-    den = tracker._den + tracker.lam * tracker._den.mean()
-    crop = torch.fft.ifft2((tracker._num.conj() * spectra[0]).sum(0) / den).real
-    assert float(response[i, j]) == pytest.approx(float(crop[16, 16]), abs=0.05)
+    # The value at a cell is the response at the centre of a crop centred there, as the tracker computes it:
+    # checked at the peak and at cells around it, away from the target too.
+    n, c0 = crop_size // 8, crop_size // 16
+    i0 = round((cy / px + pad - crop_size / 2) / 8) + c0
+    j0 = round((cx / px + pad - crop_size / 2) / 8) + c0
+    rows, cols = response.shape
+    far = (c0 + (rows - n) // 4, c0 + (cols - n) // 4)  # a valid cell far from the head
+    assert far[0] < i0 - 3 and far[1] < j0 - 3
+    for i, j in [(i0, j0), (i0 + 1, j0 - 2), (i0 - 3, j0 + 3), far]:
+        centre = (((j - c0) * 8 + crop_size / 2 - pad) * px, ((i - c0) * 8 + crop_size / 2 - pad) * px)
+        box = np.array([centre[0] - 35.0, centre[1] - 40.0, 70.0, 80.0])
+        spectra, _ = tracker._spectra(rgb, box, (1.0,))
+        crop = torch.fft.ifft2((tracker._filter() * spectra[0]).sum(0)).real
+        assert float(response[i, j]) == pytest.approx(float(crop[n // 2, n // 2]), abs=0.03), (i, j)
 
 
 def test_a_target_that_leaves_is_lost_and_found_again_elsewhere(photo):
     tracker = DCFTracker(threads=1)
     start = HEAD - [110, 10, 0, 0]  # the head at (60, 60) in the scene
     tracker.initialize(_scene(photo, (40, 40)), start)
-    for _ in range(5):
-        assert tracker.track(_scene(photo, (40, 40))).state == "tracked"
+    boxes_before = [tracker.track(_scene(photo, (40, 40))).box for _ in range(5)]
+    assert tracker.track(_scene(photo, (40, 40))).state == "tracked"
+    boxes_before.append(tracker.track(_scene(photo, (40, 40))).box)
     states, boxes = [], []
     for _ in range(15):  # the target is gone
         result = tracker.track(_scene(photo, None))
@@ -227,7 +239,8 @@ def test_a_target_that_leaves_is_lost_and_found_again_elsewhere(photo):
     assert states[-1] == "lost" and states.count("lost") >= 8, states
     first = states.index("lost")
     assert all(s == "lost" for s in states[first:]), states
-    assert all(b == boxes[first + 1] for b in boxes[first + 1 :])  # while lost the box is held
+    before = boxes[first - 1] if first else boxes_before[-1]
+    assert all(b == before for b in boxes[first:])  # from the frame it is lost on, the box is held
     for _ in range(3):  # back, far from where it left
         result = tracker.track(_scene(photo, (420, 220)))
     assert result.state == "tracked", result
@@ -254,7 +267,36 @@ def test_dcf_options_read_each_value_as_its_default_type():
         "border": "zero",
     }
     assert DCFTracker(runtime="torch", **options).state_window == 4
-    with pytest.raises(ValueError, match=re.escape("cfg.yaml 'redetect=maybe': 'maybe' is not a true/false value")):
+    with pytest.raises(ValueError, match=re.escape("cfg.yaml 'redetect=maybe': 'maybe' is not true/false")):
         dcf_options(["redetect=maybe"], "cfg.yaml")
     with pytest.raises(ValueError, match="'threads=2': not KEY=VALUE"):
         dcf_options(["threads=2"])  # the caller's, not an option
+    # A run records every option; the strings read back to the same values.
+    recorded = dcf_option_strings(options)
+    assert "redetect=false" in recorded and "scales=0.9/1.0/1.1" in recorded and "anchor=0.6" in recorded
+    assert dcf_options(recorded) == {**dcf_defaults(), **options}
+
+
+def test_without_learning_the_state_still_follows_the_peak(photo):
+    # learning_rate 0 keeps the first frame's filter; the mean peak still comes from the tracked frames.
+    tracker = DCFTracker(threads=1, learning_rate=0.0)
+    tracker.initialize(_scene(photo, (40, 40)), HEAD - [110, 10, 0, 0])
+    for _ in range(3):
+        tracker.track(_scene(photo, (40, 40)))
+    states = [tracker.track(_scene(photo, None)).state for _ in range(12)]
+    assert states[-1] == "lost", states
+
+
+def test_redetect_every_spaces_the_whole_frame_searches(photo, monkeypatch):
+    tracker = DCFTracker(threads=1, redetect_every=3)
+    tracker.initialize(_scene(photo, (40, 40)), HEAD - [110, 10, 0, 0])
+    for _ in range(3):
+        tracker.track(_scene(photo, (40, 40)))
+    searches = []
+    original = tracker.frame_candidates
+    monkeypatch.setattr(tracker, "frame_candidates", lambda image: searches.append(1) or original(image))
+    lost = 0
+    while lost < 7:
+        lost += tracker.track(_scene(photo, None)).state == "lost"
+    # The frame the track is lost on runs no search; of the 6 lost frames after it, the 1st and 4th search.
+    assert len(searches) == 2, searches

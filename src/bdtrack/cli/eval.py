@@ -93,14 +93,16 @@ def tracker_spec(args: argparse.Namespace, threads: int):
     check_network_options(args)
     kind, name = parse_tracker(args.tracker)
     if kind == "dcf":
-        from bdtrack.tracking.dcf import dcf_options
+        from bdtrack.tracking.dcf import DCFTracker, dcf_option_strings, dcf_options
 
-        try:
-            dcf_options(args.override)  # refused before any sequence runs
+        try:  # refused before any sequence runs: the types, then the ranges
+            options = dcf_options(args.override)
+            DCFTracker(**{**options, "runtime": "torch"})
         except ValueError as e:
-            raise UsageError(str(e)) from None
-        # OpenVINO's threads, when it computes the features; -o sets the filter's options.
-        return TrackerSpec(kind, name, track_overrides=tuple(args.override), threads=threads)
+            raise UsageError(f"-o: {e}" if str(e).startswith("DCFTracker") else str(e)) from None
+        # Every option is recorded, so that a resumed run with others is refused; OpenVINO's threads, when it
+        # computes the features.
+        return TrackerSpec(kind, name, track_overrides=dcf_option_strings(options), threads=threads)
     if kind in ("opencv", "correlation", "static"):
         if args.override:
             raise UsageError(f"-o {' -o '.join(args.override)} given, but --tracker {args.tracker} has no options")

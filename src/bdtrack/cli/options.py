@@ -246,7 +246,7 @@ def add_track_override_argument(p: argparse.ArgumentParser, of: str = "the track
         default=[],
         metavar="KEY=VALUE",
         help=f"TrackConfig override of {of}, on top of the weights' tracking defaults, e.g. -o redetect=false "
-        "(repeatable)",
+        "(repeatable); for the online filter (dcf), its own options (bdtrack.tracking.dcf.DCFTracker)",
     )
 
 

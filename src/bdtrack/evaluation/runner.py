@@ -42,10 +42,11 @@ class TrackerSpec:
     """What a worker builds: BDTrack from weights, or an OpenCV peer.
 
     Attributes:
-        kind: ``bdtrack`` or ``opencv``.
+        kind: ``bdtrack``, ``opencv``, ``correlation``, ``dcf`` or ``static``.
         name: OpenCV tracker name (``csrt``, ...) for ``opencv``.
         weights: Checkpoint for ``bdtrack`` (None: the bundled model, else untrained).
-        track_overrides: ``key=value`` overrides of :class:`~bdtrack.config.TrackConfig`.
+        track_overrides: ``key=value`` overrides of :class:`~bdtrack.config.TrackConfig`; for ``dcf``, the
+            filter's options (:func:`bdtrack.tracking.dcf.dcf_options`; ``bdtrack eval`` records all of them).
         device: ``auto``, ``cpu``, ``cuda:N``.
         model: Model preset used when the checkpoint carries no config.
         backend: What runs the network: ``auto``, ``torch``, ``onnxruntime`` or ``openvino``

@@ -453,13 +453,21 @@ def time_opencv(kind: str, clip: MovingTargetClip, warmup: int) -> Row:
     return _time_updates(Row(kind, "opencv", "-", "-"), lambda frame: tracker.update(frame)[1], clip, warmup)
 
 
-def time_feature_peer(kind: str, clip: MovingTargetClip, warmup: int, threads: int) -> Row:
+def time_feature_peer(
+    kind: str, clip: MovingTargetClip, warmup: int, threads: int, overrides: tuple[str, ...] = ()
+) -> Row:
     """A tracker of this package without tracking training (``correlation`` or ``dcf``, on the ImageNet
     EfficientNet-Lite0 features) on the clip: ``track()`` time per frame; ``threads`` are OpenVINO's when
-    the filter computes its features there."""
+    the filter computes its features there. The filter takes those of the bench's ``key=value`` overrides
+    whose key is one of its options (``redetect=false`` turns off both trackers' re-detection)."""
     from bdtrack.evaluation.runner import TrackerSpec, build_tracker
 
-    tracker = build_tracker(TrackerSpec(kind, "", device="cpu", threads=threads))
+    own: tuple[str, ...] = ()
+    if kind == "dcf":
+        from bdtrack.tracking.dcf import dcf_defaults
+
+        own = tuple(o for o in overrides if o.partition("=")[0] in dcf_defaults())
+    tracker = build_tracker(TrackerSpec(kind, "", track_overrides=own, device="cpu", threads=threads))
     runtime = getattr(tracker, "runtime", "torch")
     # Not a backend row: a "torch" label would make it the reference of the agreement column.
     row = Row(f"{kind} (no tracking training, features in {runtime})", "peer", "-", "-")
@@ -617,7 +625,7 @@ def run_bench(net: BDTrackNet, cfg: BenchConfig, progress: Callable[[str], None]
         rows.append(time_opencv(kind, clip, cfg.warmup))
     for kind in cfg.feature_peers:
         say(kind)
-        rows.append(time_feature_peer(kind, clip, cfg.warmup, threads))
+        rows.append(time_feature_peer(kind, clip, cfg.warmup, threads, tuple(cfg.track_overrides)))
 
     # Agreement with PyTorch fp32 under the same policy, frame by frame along each tracker's own path.
     ref = {r.policy: r for r in rows if r.backend == "torch" and r.precision == "fp32" and not r.error and r.boxes}

@@ -27,12 +27,13 @@ The first frame sets ``A`` and ``B`` alone. The frame's score is the peak, clamp
 chosen on the real validation footage (``realclips --split val``; docs/results.md, session 16).
 
 Target state and re-detection (``redetect``, on by default): each frame's *peak ratio* is its peak over the
-running mean peak (the first tracked frame sets that mean). A frame is ``uncertain`` below
-``uncertain_threshold``, and the track is ``lost`` while the mean ratio of the last ``state_window`` frames is
-below ``lost_threshold``. While lost, the box is held, nothing is learned, and every ``redetect_every``-th
-frame the whole frame is searched at the target's scale (:meth:`DCFTracker.frame_response`: the filter's
-response at every place as one FFT correlation); its best ``redetect_candidates`` peaks are checked in
-crops of their own, and the track resumes at the best one whose peak ratio reaches ``redetect_threshold``.
+running mean peak of the frames that passed ``update_threshold`` (the first tracked frame sets it). A frame
+is ``uncertain`` below ``uncertain_threshold``, and the track is ``lost`` while the mean ratio of the last
+``state_window`` frames is below ``lost_threshold``. While lost, the box stays where it was, nothing is
+learned, and every ``redetect_every``-th frame the whole frame is searched at the target's scale
+(:meth:`DCFTracker.frame_response`: the filter's response at every place as one FFT correlation); its best
+``redetect_candidates`` peaks are checked in crops of their own, and the track resumes at the best one if
+its peak ratio reaches ``redetect_threshold``.
 """
 
 from __future__ import annotations
@@ -122,17 +123,24 @@ def auto_runtime(device: torch.device) -> str:
     return "openvino" if forced == "openvino" or importlib.util.find_spec("openvino") is not None else "torch"
 
 
-def dcf_options(overrides: Sequence[str], source: str = "-o") -> dict:
-    """``key=value`` strings as :class:`DCFTracker` keyword arguments, each value read as its default's type
-    (``true``/``false``/``on``/``off`` for the switches; ``scales`` as ``0.95/1/1.05``); ``source`` names where
-    they came from in the errors. ``threads``, ``device`` and ``color`` are the caller's, not options."""
+def dcf_defaults() -> dict:
+    """Every option of :class:`DCFTracker` with its default (not ``threads``, ``device`` and ``color``, which
+    are the caller's)."""
     import inspect
 
-    defaults = {
+    return {
         k: v.default
         for k, v in inspect.signature(DCFTracker).parameters.items()
         if k not in ("threads", "device", "color")
     }
+
+
+def dcf_options(overrides: Sequence[str], source: str = "-o") -> dict:
+    """``key=value`` strings as :class:`DCFTracker` keyword arguments, each value read as its default's type
+    (``true``/``false``/``on``/``off`` for the switches; ``scales`` as ``0.95/1/1.05``); ``source`` names where
+    they came from in the errors. Types only: the tracker checks the ranges."""
+    defaults = dcf_defaults()
+    kinds = {bool: "true/false", int: "an integer", float: "a number", str: "a word", tuple: "numbers like 0.95/1/1.05"}
     out: dict = {}
     for item in overrides:
         key, sep, value = item.partition("=")
@@ -150,9 +158,22 @@ def dcf_options(overrides: Sequence[str], source: str = "-o") -> dict:
             else:
                 out[key] = type(default)(value)
         except ValueError:
-            kind = "true/false" if isinstance(default, bool) else type(default).__name__
-            raise ValueError(f"{source} {item!r}: {value!r} is not a {kind} value") from None
+            raise ValueError(f"{source} {item!r}: {value!r} is not {kinds[type(default)]}") from None
     return out
+
+
+def dcf_option_strings(options: dict) -> tuple[str, ...]:
+    """Every option, the defaults with ``options`` on top, as the ``key=value`` strings :func:`dcf_options`
+    reads: what a run records, so that a resumed run with other options is told apart."""
+
+    def text(value: object) -> str:
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, tuple):
+            return "/".join(repr(float(v)) for v in value)
+        return str(value)
+
+    return tuple(f"{k}={text(v)}" for k, v in {**dcf_defaults(), **options}.items())
 
 
 class DCFTracker:
@@ -186,6 +207,7 @@ class DCFTracker:
         redetect_candidates: Peaks of one whole-frame search checked in a crop of their own.
         max_side: Longest side of the frame rescaled for a whole-frame search (bounds its cost for small
             targets in large frames; past it the target is smaller in cells than the filter's).
+        anchor: Weight of the first frame's filter in the one the responses use (0: the learned one alone).
     """
 
     def __init__(
@@ -213,6 +235,7 @@ class DCFTracker:
         redetect_every: int = 2,
         redetect_candidates: int = 3,
         max_side: int = 1024,
+        anchor: float = 0.6,
     ) -> None:
         values = {
             "search_factor": (search_factor, search_factor > 0),
@@ -225,6 +248,7 @@ class DCFTracker:
             "lost_threshold": (lost_threshold, 0.0 <= lost_threshold <= uncertain_threshold),
             "uncertain_threshold": (uncertain_threshold, uncertain_threshold >= lost_threshold),
             "redetect_threshold": (redetect_threshold, redetect_threshold >= 0.0),
+            "anchor": (anchor, 0.0 <= anchor <= 1.0),
         }
         for name, (value, ok) in values.items():
             if not (ok and math.isfinite(value)):
@@ -260,6 +284,7 @@ class DCFTracker:
         self.state_window, self.redetect = state_window, bool(redetect)
         self.redetect_threshold, self.redetect_every = redetect_threshold, redetect_every
         self.redetect_candidates, self.max_side = redetect_candidates, max_side
+        self.anchor = anchor
         self.features: torch.nn.Module | None = None
         self._openvino = None
         if runtime == "openvino":
@@ -277,6 +302,7 @@ class DCFTracker:
         self._label_fft = torch.fft.fft2(gaussian_label(n, sigma_factor * cells).to(self.device))
         self._num: torch.Tensor | None = None
         self._den: torch.Tensor | None = None
+        self._first: tuple[torch.Tensor, torch.Tensor] | None = None
         self._peak_mean: float | None = None
         self._box: np.ndarray | None = None
         self._ratios: deque[float] = deque(maxlen=state_window)
@@ -313,13 +339,15 @@ class DCFTracker:
         """The filter's response at every place of a whole RGB frame, for a target of ``size`` = (w, h).
 
         The frame is rescaled so that the target spans as many cells as in the tracker's crops (at most
-        ``max_side`` px long) and padded by half a crop of the frame's mean colour. The value at a cell is
+        ``max_side`` px long) and padded by half a crop (filled as ``border`` says). The value at a cell is
         the response at the centre of a crop centred there, computed as one convolution: the crop's Hann
         window folds into the kernel, and each crop's energy normalisation is a sliding mean.
 
         Returns:
             (rows, cols) responses, the image px per resized px, and the padding in resized px: cell (i, j)
-            is a crop centred at image px ``((j·8 − pad) · px, (i·8 − pad) · px)``.
+            is the crop whose top-left cell is (i − n//2, j − n//2), centred at image px
+            ``(((j − n//2)·8 + crop_size/2 − pad) · px, …)`` (n = crop_size / 8; ``(j·8 − pad) · px`` when n is
+            even).
         """
         if self._num is None or self._den is None:
             raise RuntimeError("DCFTracker.frame_response() called before initialize()")
@@ -337,7 +365,7 @@ class DCFTracker:
         f = self._features(padded[None])  # (1, C, H, W)
         # The response at a crop's centre cell c0 = n//2: sum over cells q of w((c0 − q) mod n) · z(q), w the
         # filter in space; the window multiplies z(q) before it.
-        spatial = torch.fft.ifft2(self._num.conj() / (self._den + self.lam * self._den.mean())).real
+        spatial = torch.fft.ifft2(self._filter()).real
         c0 = n // 2
         index = (c0 - torch.arange(n, device=spatial.device)) % n
         kernel = spatial[:, index][:, :, index] * self._window
@@ -366,14 +394,25 @@ class DCFTracker:
             if not math.isfinite(float(flat[index])):
                 break
             i, j = divmod(index, response.shape[1])
-            out.append(((j * STRIDE - pad) * px, (i * STRIDE - pad) * px))
+            half, c0 = self.crop_size / 2 - pad, self.crop_size // STRIDE // 2
+            out.append((((j - c0) * STRIDE + half) * px, ((i - c0) * STRIDE + half) * px))
         return out
+
+    def _filter(self) -> torch.Tensor:
+        """(C, n, n) spectrum ``conj(A_l) / (B + λ·mean B)`` of the filter the responses use: the learned one,
+        ``anchor`` of the way towards the first frame's."""
+        num, den = self._num, self._den
+        if self.anchor > 0.0:
+            num = (1.0 - self.anchor) * num + self.anchor * self._first[0]
+            den = (1.0 - self.anchor) * den + self.anchor * self._first[1]
+        return num.conj() / (den + self.lam * den.mean())
 
     def _learn(self, spectra: torch.Tensor, rate: float) -> None:
         num = self._label_fft.conj() * spectra
         den = spectra.abs().pow(2).sum(0)
         if self._num is None or self._den is None:
             self._num, self._den = num, den
+            self._first = (num, den)
         else:
             self._num = (1.0 - rate) * self._num + rate * num
             self._den = (1.0 - rate) * self._den + rate * den
@@ -399,8 +438,7 @@ class DCFTracker:
         if self._lost_frames:
             return self._redetect(image)
         spectra, wins = self._spectra(image, self._box, self.scales)
-        den = self._den + self.lam * self._den.mean()
-        responses = torch.fft.ifft2((self._num.conj()[None] * spectra).sum(1) / den).real
+        responses = torch.fft.ifft2((self._filter()[None] * spectra).sum(1)).real
         best = None
         for s, (factor, win, response) in enumerate(zip(self.scales, wins, responses, strict=True)):
             y, x, peak = subcell_peak(response)
@@ -411,8 +449,10 @@ class DCFTracker:
         hw = image.shape[:2]
         if not math.isfinite(peak):  # a broken response moves nothing and teaches nothing
             self.peak_ratio = 0.0
+            state = self._state(0.0)
+            self._lost_frames = 1 if state == "lost" else 0
             box = clip_box(self._box, hw, margin=self._margin())
-            return TrackResult(tuple(float(v) for v in box), 0.0, 0, state=self._state(0.0))
+            return TrackResult(tuple(float(v) for v in box), 0.0, 0, state=state)
         n = self.crop_size // STRIDE
         # The label peaks at cell n//2: the shift is from there, wrapped (the response is circular).
         dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
@@ -423,19 +463,21 @@ class DCFTracker:
         # The state keeps the whole size and a centre inside the frame; only the reported box is clipped, so
         # a target that leaves the frame in part keeps its size for when it comes back.
         cx, cy = min(max(cx, 0.0), float(hw[1])), min(max(cy, 0.0), float(hw[0]))
-        self._box = np.array([cx - w / 2, cy - h / 2, w, h])
         self.peak_ratio = 1.0 if self._peak_mean is None else peak / self._peak_mean
         state = self._state(self.peak_ratio)
-        if state == "lost":  # nothing learned; the next frames search the whole frame
+        if state == "lost":  # the box stays; nothing learned; the next frames search the whole frame
             self._lost_frames = 1
-        elif self.learning_rate > 0 and (self._peak_mean is None or peak >= self.update_threshold * self._peak_mean):
-            if factor == 1.0:
-                # The same crop's spectrum, shifted so that the new centre is the crop's centre.
-                sample = shift_spectrum(spectra[s], dy, dx)
-            else:
-                sample = self._spectra(image, self._box, (1.0,))[0][0]
-            self._learn(sample, self.learning_rate)
-            self._peak_mean = peak if self._peak_mean is None else 0.9 * self._peak_mean + 0.1 * peak
+        else:
+            self._box = np.array([cx - w / 2, cy - h / 2, w, h])
+            if self._peak_mean is None or peak >= self.update_threshold * self._peak_mean:
+                if self.learning_rate > 0:
+                    if factor == 1.0:
+                        # The same crop's spectrum, shifted so that the new centre is the crop's centre.
+                        sample = shift_spectrum(spectra[s], dy, dx)
+                    else:
+                        sample = self._spectra(image, self._box, (1.0,))[0][0]
+                    self._learn(sample, self.learning_rate)
+                self._peak_mean = peak if self._peak_mean is None else 0.9 * self._peak_mean + 0.1 * peak
         box = clip_box(self._box, hw, margin=self._margin())
         return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, peak)), 0, state=state)
 
@@ -448,7 +490,7 @@ class DCFTracker:
 
     def _redetect(self, image: np.ndarray) -> TrackResult:
         """A lost frame: the box held, a whole-frame search every ``redetect_every`` frames, each candidate
-        checked in a crop of its own; the track resumes at the first whose peak ratio passes
+        checked in a crop of its own; the track resumes at the best one if its peak ratio reaches
         ``redetect_threshold``."""
         hw = image.shape[:2]
         held = clip_box(self._box, hw, margin=self._margin())
@@ -460,8 +502,7 @@ class DCFTracker:
             for cx, cy in self.frame_candidates(image):
                 box = np.array([cx - w / 2, cy - h / 2, w, h])
                 spectra, wins = self._spectra(image, box, (1.0,))
-                den = self._den + self.lam * self._den.mean()
-                response = torch.fft.ifft2((self._num.conj() * spectra[0]).sum(0) / den).real
+                response = torch.fft.ifft2((self._filter() * spectra[0]).sum(0)).real
                 y, x, peak = subcell_peak(response)
                 if math.isfinite(peak) and peak > best[0]:
                     n = self.crop_size // STRIDE
