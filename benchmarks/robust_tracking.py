@@ -131,12 +131,12 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     if args.tracker == "dcf":
-        from bdtrack.tracking.dcf import DCFTracker
+        from bdtrack.tracking.dcf import DCFTracker, dcf_defaults
 
         parsed = [parse_dcf_variant(v) for v in args.variant]
         makers = {n: functools.partial(DCFTracker, threads=args.threads, **kw) for n, kw in parsed}
-        built = {n: make() for n, make in makers.items()}  # the lost rule each variant's state follows
-        rules = {n: (t.lost_threshold, t.state_window) for n, t in built.items()}
+        options = {n: {**dcf_defaults(), **kw} for n, kw in parsed}  # the lost rule each variant's state follows
+        rules = {n: (o["lost_threshold"], o["state_window"]) for n, o in options.items()}
     else:
         net = load_model(args.weights)
         variants = [parse_variant(v, net.track_defaults) for v in args.variant]

@@ -389,12 +389,12 @@ class DCFTracker:
         peaks = torch.nn.functional.max_pool2d(response[None, None], 5, stride=1, padding=2)[0, 0]
         flat = torch.where((response == peaks) & torch.isfinite(response), response, float("-inf")).flatten()
         order = torch.argsort(flat, descending=True)[: self.redetect_candidates]
+        half, c0 = self.crop_size / 2 - pad, self.crop_size // STRIDE // 2
         out = []
         for index in order.tolist():
             if not math.isfinite(float(flat[index])):
                 break
             i, j = divmod(index, response.shape[1])
-            half, c0 = self.crop_size / 2 - pad, self.crop_size // STRIDE // 2
             out.append((((j - c0) * STRIDE + half) * px, ((i - c0) * STRIDE + half) * px))
         return out
 
@@ -453,11 +453,7 @@ class DCFTracker:
             self._lost_frames = 1 if state == "lost" else 0
             box = clip_box(self._box, hw, margin=self._margin())
             return TrackResult(tuple(float(v) for v in box), 0.0, 0, state=state)
-        n = self.crop_size // STRIDE
-        # The label peaks at cell n//2: the shift is from there, wrapped (the response is circular).
-        dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
-        cell = STRIDE * win.side / self.crop_size  # image px per cell of that crop
-        cx, cy = win.x0 + win.side / 2 + dx * cell, win.y0 + win.side / 2 + dy * cell
+        dy, dx, cx, cy = self._peak_centre(win, y, x)
         size = 1.0 + self.scale_lr * (factor - 1.0)
         w, h = float(self._box[2]) * size, float(self._box[3]) * size
         # The state keeps the whole size and a centre inside the frame; only the reported box is clipped, so
@@ -481,6 +477,15 @@ class DCFTracker:
         box = clip_box(self._box, hw, margin=self._margin())
         return TrackResult(tuple(float(v) for v in box), min(1.0, max(0.0, peak)), 0, state=state)
 
+    def _peak_centre(self, win: CropWindow, y: float, x: float) -> tuple[float, float, float, float]:
+        """(dy, dx) cells from the label's peak to a response peak at (y, x) of ``win``'s crop, and the image
+        px (cx, cy) it puts the centre at. The label peaks at cell n//2; the shift is wrapped, as the
+        response is circular."""
+        n = self.crop_size // STRIDE
+        dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
+        cell = STRIDE * win.side / self.crop_size  # image px per cell of that crop
+        return dy, dx, win.x0 + win.side / 2 + dx * cell, win.y0 + win.side / 2 + dy * cell
+
     def _state(self, ratio: float) -> str:
         """This frame's state from its peak ratio and the recent ones (``lost`` only with ``redetect``)."""
         self._ratios.append(ratio)
@@ -499,17 +504,14 @@ class DCFTracker:
         best = (0.0, None)
         if searched and self._peak_mean:
             w, h = float(self._box[2]), float(self._box[3])
+            spectral = self._filter()
             for cx, cy in self.frame_candidates(image):
                 box = np.array([cx - w / 2, cy - h / 2, w, h])
                 spectra, wins = self._spectra(image, box, (1.0,))
-                response = torch.fft.ifft2((self._filter() * spectra[0]).sum(0)).real
+                response = torch.fft.ifft2((spectral * spectra[0]).sum(0)).real
                 y, x, peak = subcell_peak(response)
                 if math.isfinite(peak) and peak > best[0]:
-                    n = self.crop_size // STRIDE
-                    dy, dx = (y - n // 2 + n / 2) % n - n / 2, (x - n // 2 + n / 2) % n - n / 2
-                    cell = STRIDE * wins[0].side / self.crop_size
-                    centre = (cx + dx * cell, cy + dy * cell)
-                    best = (peak, centre)
+                    best = (peak, self._peak_centre(wins[0], y, x)[2:])
         peak, centre = best
         self.peak_ratio = peak / self._peak_mean if self._peak_mean else 0.0
         score = min(1.0, max(0.0, peak))
